@@ -1,0 +1,240 @@
+"""The actuator description: the paper's Table 1 inputs, validated, and the derived quantities.
+
+Everything is SI. The TOML contract (table ``[actuator]``) uses the field names of
+:class:`Actuator`; missing keys take Table 1 values only when ``preset = "table1"`` is given.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+from scipy.constants import epsilon_0 as EPSILON_0  # CODATA value of the installed SciPy
+
+__all__ = ["Actuator", "ActuatorError", "TABLE1", "EPSILON_0", "load_actuator", "actuator_from_mapping"]
+
+
+class ActuatorError(ValueError):
+    """A bad actuator description; the message names the key and the reason."""
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """Inputs of the spring-roll model (paper Table 1), SI units."""
+
+    spring_modulus: float  # E, Pa
+    spring_poisson: float  # ν
+    shear_modulus: float  # μ, Pa (neo-Hookean film)
+    prestretch_long: float  # λ1p
+    prestretch_circ: float  # λ2p
+    precompression: float  # λs
+    film_thickness: float  # d0 = L3, m
+    spring_free_length: float  # L0, m
+    spring_outer_radius: float  # r, m (outside radius)
+    wire_diameter: float  # d, m
+    coils: float  # n
+    active_layers: int  # N
+    relative_permittivity: float  # ε/ε0
+    breakdown_field: float  # Ec, V/m
+    stretch_limit: float  # λm
+    spring_rate: float | None = None  # k, N/m: overrides the coil-spring formula
+    spring_bending_stiffness: float | None = None  # B0, N·m²: overrides eq. 19
+
+    # ---- derived quantities (the notes' "Derived quantities") ----
+    @property
+    def permittivity(self) -> float:
+        return self.relative_permittivity * EPSILON_0
+
+    @property
+    def mean_coil_diameter(self) -> float:
+        return 2.0 * self.spring_outer_radius - self.wire_diameter
+
+    @property
+    def k(self) -> float:
+        """Axial spring rate, N/m (given, or E d⁴ / [16 n (1+ν)(2r−d)³])."""
+        if self.spring_rate is not None:
+            return self.spring_rate
+        d, D = self.wire_diameter, self.mean_coil_diameter
+        return self.spring_modulus * d**4 / (16.0 * self.coils * (1.0 + self.spring_poisson) * D**3)
+
+    @property
+    def B0(self) -> float:
+        """Equivalent beam bending stiffness of the free spring, N·m² (eq. 19, or given)."""
+        if self.spring_bending_stiffness is not None:
+            return self.spring_bending_stiffness
+        d, D = self.wire_diameter, self.mean_coil_diameter
+        return (self.spring_modulus * d**4 * self.spring_free_length
+                / (32.0 * self.coils * (2.0 + self.spring_poisson) * D))
+
+    @property
+    def c(self) -> float:
+        return self.film_thickness / (self.spring_outer_radius * self.prestretch_long * self.prestretch_circ)
+
+    @property
+    def S0(self) -> float:
+        N = self.active_layers
+        return (N + 2) + self.c * (N + 1) * (N + 2) / 2.0
+
+    @property
+    def S1(self) -> float:
+        N = self.active_layers
+        return N + self.c * N * (N + 1) / 2.0
+
+    @property
+    def alpha_k(self) -> float:
+        return (self.k * self.precompression * self.prestretch_circ * self.spring_free_length
+                / (2.0 * self.shear_modulus * math.pi * self.spring_outer_radius
+                   * self.film_thickness * self.prestretch_long))
+
+    @property
+    def alpha_B(self) -> float:
+        return (self.B0 * self.precompression * self.prestretch_circ
+                / (4.0 * math.pi * self.shear_modulus * self.spring_outer_radius**3
+                   * self.film_thickness * self.prestretch_long))
+
+    @property
+    def L1(self) -> float:
+        """Reference length of the innermost layer, m (eq. 1)."""
+        return self.precompression * self.spring_free_length / self.prestretch_long
+
+    @property
+    def L2(self) -> float:
+        """Reference circumferential width of the innermost layer, m (eq. 2)."""
+        return math.pi * self.spring_outer_radius / self.prestretch_circ
+
+    @property
+    def lambda_free(self) -> float:
+        return self.prestretch_long / self.precompression
+
+    @property
+    def voltage_scale(self) -> float:
+        """Φ = Φ̃ · voltage_scale, V (eq. 22's normalisation)."""
+        return self.film_thickness * math.sqrt(self.shear_modulus / self.permittivity)
+
+    @property
+    def breakdown_field_tilde(self) -> float:
+        """Dimensionless breakdown field Ẽc = Ec √(ε/μ)."""
+        return self.breakdown_field * math.sqrt(self.permittivity / self.shear_modulus)
+
+    @property
+    def angle_scale(self) -> float:
+        """θ = (λ − λ1i) · angle_scale, rad (eq. 6)."""
+        return self.L1 / (2.0 * self.spring_outer_radius)
+
+    def with_(self, **changes: Any) -> "Actuator":
+        """A validated copy with some inputs changed."""
+        return actuator_from_mapping({**asdict(self), **changes})
+
+    def to_toml(self) -> str:
+        lines = ["[actuator]"]
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is not None:
+                lines.append(f"{f.name} = {v!r}")
+        return "\n".join(lines) + "\n"
+
+
+TABLE1 = Actuator(
+    spring_modulus=1.9e9,  # as printed (see docs/model.md: physically inconsistent)
+    spring_poisson=0.3,
+    shear_modulus=36e3,
+    prestretch_long=2.5,
+    prestretch_circ=2.75,
+    precompression=0.65,
+    film_thickness=1e-3,
+    spring_free_length=0.1,
+    spring_outer_radius=10e-3,
+    wire_diameter=0.9e-3,
+    coils=27.0,
+    active_layers=10,
+    relative_permittivity=4.7,  # not in the paper; VHB 4910 4.5-4.8
+    breakdown_field=50e6,
+    stretch_limit=5.0,
+)
+
+PRESETS = {"table1": TABLE1}
+
+_OPTIONAL = ("spring_rate", "spring_bending_stiffness")
+_POSITIVE = ("spring_modulus", "shear_modulus", "prestretch_long", "prestretch_circ", "precompression",
+             "film_thickness", "spring_free_length", "spring_outer_radius", "wire_diameter", "coils",
+             "breakdown_field", "spring_rate", "spring_bending_stiffness")
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ActuatorError(f"actuator.{key}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ActuatorError(f"actuator.{key}: must be finite, got {value!r}")
+    return v
+
+
+def actuator_from_mapping(data: Mapping[str, Any]) -> Actuator:
+    """Build and validate an Actuator from a mapping (the TOML ``[actuator]`` table)."""
+    data = dict(data)
+    preset = data.pop("preset", None)
+    base: dict[str, Any] = {}
+    if preset is not None:
+        if preset not in PRESETS:
+            raise ActuatorError(f"actuator.preset: unknown preset {preset!r} (known: {', '.join(PRESETS)})")
+        base = asdict(PRESETS[preset])
+    known = {f.name for f in fields(Actuator)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ActuatorError(f"actuator.{unknown[0]}: unknown key (known keys: {', '.join(sorted(known))})")
+    merged = {**base, **data}
+    values: dict[str, Any] = {}
+    for name in known:
+        if name not in merged or merged[name] is None:
+            if name in _OPTIONAL:
+                values[name] = None
+                continue
+            raise ActuatorError(f"actuator.{name}: missing (give it, or set preset = \"table1\")")
+        values[name] = _number(name, merged[name])
+    for name in _POSITIVE:
+        if values[name] is not None and values[name] <= 0:
+            raise ActuatorError(f"actuator.{name}: must be > 0, got {values[name]!r}")
+    n_layers = values["active_layers"]
+    if n_layers != int(n_layers) or n_layers < 1:
+        raise ActuatorError(f"actuator.active_layers: must be a whole number >= 1, got {merged['active_layers']!r}")
+    values["active_layers"] = int(n_layers)
+    if not -1.0 < values["spring_poisson"] <= 0.5:
+        raise ActuatorError(f"actuator.spring_poisson: must be in (-1, 0.5], got {values['spring_poisson']!r}")
+    if values["relative_permittivity"] < 1.0:
+        raise ActuatorError(f"actuator.relative_permittivity: must be >= 1, got {values['relative_permittivity']!r}")
+    if values["stretch_limit"] <= 1.0:
+        raise ActuatorError(f"actuator.stretch_limit: must be > 1, got {values['stretch_limit']!r}")
+    if values["precompression"] > 1.0:
+        raise ActuatorError(f"actuator.precompression: a precompression ratio must be <= 1, got {values['precompression']!r}")
+    if values["wire_diameter"] >= values["spring_outer_radius"]:
+        raise ActuatorError("actuator.wire_diameter: must be smaller than spring_outer_radius "
+                            f"(got d = {values['wire_diameter']!r} m, r = {values['spring_outer_radius']!r} m)")
+    if values["coils"] * values["wire_diameter"] >= values["spring_free_length"]:
+        raise ActuatorError("actuator.coils: the solid length coils × wire_diameter "
+                            f"({values['coils'] * values['wire_diameter']:.4g} m) must be below spring_free_length "
+                            f"({values['spring_free_length']:.4g} m)")
+    return Actuator(**values)
+
+
+def load_actuator(path: str | Path) -> Actuator:
+    """Read an actuator TOML file (table ``[actuator]``), with clear errors for bad files."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ActuatorError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    return actuator_from_toml(text, source=str(p))
+
+
+def actuator_from_toml(text: str, source: str = "<toml>") -> Actuator:
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ActuatorError(f"{source}: not valid TOML ({exc})") from None
+    table = doc.get("actuator")
+    if not isinstance(table, dict):
+        raise ActuatorError(f"{source}: no [actuator] table")
+    return actuator_from_mapping(table)

@@ -1,0 +1,126 @@
+"""One actuator's answer: initial deformation, failure, and the state at given voltages.
+
+This is the interface the CLI, the simulated bench and the fitting use; it wraps the vectorised
+core in :mod:`analysis.model` for a single design.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .actuator import Actuator
+from .model import MODES, Design, Equilibrium
+
+
+@dataclass(frozen=True)
+class ModeState:
+    """Where a failure criterion is first met: voltage (V), stretch λ1b, bending angle (rad)."""
+
+    voltage: float
+    lam: float
+    angle: float
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """The model's full answer for one actuator (SI units, angles in radians)."""
+
+    actuator: Actuator
+    lambda_1i: float
+    length: float
+    alpha_k: float
+    alpha_B: float
+    failure_mode: str
+    failure: ModeState
+    modes: dict[str, ModeState | None]
+    voltages: np.ndarray
+    lam: np.ndarray  # NaN at or beyond the failure voltage
+    angle: np.ndarray
+    warnings: list[str] = field(default_factory=list)
+
+    def to_json_dict(self) -> dict:
+        def num(x: float) -> float | None:
+            return None if not math.isfinite(x) else float(x)
+
+        return {
+            "lambda_1i": self.lambda_1i,
+            "length": self.length,
+            "alpha_k": self.alpha_k,
+            "alpha_B": self.alpha_B,
+            "failure": {"mode": self.failure_mode, "voltage": self.failure.voltage,
+                        "lambda": self.failure.lam, "angle": self.failure.angle},
+            "modes": {m: (None if s is None else {"voltage": s.voltage, "lambda": s.lam})
+                      for m, s in self.modes.items()},
+            "points": [{"voltage": float(v), "lambda": num(l), "angle": num(t)}
+                       for v, l, t in zip(self.voltages, self.lam, self.angle)],
+            "warnings": list(self.warnings),
+        }
+
+
+def validity_warnings(a: Actuator, eq: Equilibrium) -> list[str]:
+    """Plain statements of where the description is not physically consistent (computed anyway)."""
+    out = []
+    lam1i = float(eq.lam1i[0])
+    La = lam1i * a.L1
+    if eq.u[0] <= 0:
+        out.append(f"film slack: lambda_1i = {lam1i:.6g} <= prestretch_circ^-1/2 = {float(eq.lam0[0]):.6g}; "
+                   "the film has no tension at 0 V (loss of tension at 0 V)")
+    solid = a.coils * a.wire_diameter
+    if La <= solid:
+        out.append(f"spring at or below its solid length: actuator length {La * 1e3:.4g} mm <= "
+                   f"coils x wire_diameter = {solid * 1e3:.4g} mm; the coils would touch")
+    if La < a.spring_free_length / 2:
+        out.append(f"spring compressed below half its free length: {La * 1e3:.4g} mm < "
+                   f"{a.spring_free_length * 500:.4g} mm (the paper's plasticity warning)")
+    if eq.v[0] <= 0:
+        out.append(f"no room to bend: lambda_1i = {lam1i:.6g} >= prestretch_long/precompression = "
+                   f"{a.lambda_free:.6g}; the actuator fails at 0 V")
+    elif a.stretch_limit <= lam1i:
+        out.append(f"no room to bend: lambda_1i = {lam1i:.6g} >= stretch_limit = {a.stretch_limit:.6g}")
+    return out
+
+
+def analyse(a: Actuator, voltages=()) -> Analysis:
+    """Initial deformation, every failure mode, the failure state and the curve at ``voltages`` (V)."""
+    V = np.asarray(voltages, dtype=float).reshape(-1)
+    if V.size and not np.all(np.isfinite(V)):
+        raise ValueError("voltages: every voltage must be finite")
+    eq = Equilibrium(Design.from_actuator(a))
+    deltas = eq.mode_deltas()
+    mode_i, d_fail = eq.failure(deltas)
+    scale = a.angle_scale
+    lam1i = float(eq.lam1i[0])
+
+    def state(delta: float) -> ModeState:
+        return ModeState(float(eq.voltage(np.array([delta]))[0]), lam1i + delta, delta * scale)
+
+    modes = {m: (None if np.isnan(deltas[m][0]) else state(float(deltas[m][0]))) for m in MODES}
+    failure_mode = MODES[int(mode_i[0])]
+    fail = modes[failure_mode]
+    assert fail is not None
+    delta = eq.delta_at_voltage(V, d_fail) if V.size else np.empty(0)
+    return Analysis(a, lam1i, lam1i * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes,
+                    V, lam1i + delta, delta * scale, validity_warnings(a, eq))
+
+
+def equilibrium_states(a: Actuator, voltages) -> dict[str, np.ndarray]:
+    """Full state at each voltage: λ, angle, charge (C), true field (V/m), film stresses (Pa).
+
+    NaN where the voltage is at or beyond failure.
+    """
+    res = analyse(a, voltages)
+    eq = Equilibrium(Design.from_actuator(a))
+    delta = res.angle / a.angle_scale  # δ = λ − λ1i without cancellation
+    D2 = np.where(np.isnan(delta), np.nan, eq.charge_tilde_sq(np.nan_to_num(delta)))
+    Dt = np.sqrt(D2)
+    Q = Dt * math.sqrt(a.permittivity * a.shear_modulus) * a.L1 * a.L2
+    lam, l2 = res.lam, a.prestretch_circ
+    field = np.abs(res.voltages) * lam * l2 / a.film_thickness
+    eps_E2 = D2 / (lam**2 * l2**2)  # ε E² / μ
+    s1 = a.shear_modulus * (lam**2 - lam**-2 * l2**-2 - eps_E2)
+    s2 = a.shear_modulus * (l2**2 - lam**-2 * l2**-2 - eps_E2)
+    return {"lambda": lam, "angle": res.angle, "charge": Q, "field": field, "stress_long": s1,
+            "stress_circ": s2}

@@ -1,0 +1,41 @@
+"""The `lab` command line: one entry point, one place that turns bad input into a clear message.
+
+Exit codes: 0 success; 1 a run that did not complete; 2 bad input (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from lab import __version__
+from lab.commands import model_cmd
+
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, KeyError)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="lab", description="Spring-roll bending actuator lab: model, run, analyse.")
+    p.add_argument("--version", action="version", version=f"lab {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    for mod in _command_modules():
+        mod.add_parser(sub)
+    return p
+
+
+def _command_modules():
+    return [model_cmd]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except USER_ERRORS as exc:
+        print(f"lab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""People-friendly units at the edges (kV, mm, Hz, degrees); SI everywhere inside."""
+
+from __future__ import annotations
+
+import math
+import re
+
+_SUFFIX = {"": 1.0, "v": 1.0, "kv": 1e3, "mv": 1e-3}
+_VOLT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Z]*)\s*$")
+
+
+def parse_voltage(text: str) -> float:
+    """'1500', '1.5kV', '1500 V' -> volts. Raises ValueError with the offending text."""
+    m = _VOLT.match(text)
+    if not m or m.group(2).lower() not in _SUFFIX:
+        raise ValueError(f"not a voltage: {text!r} (write 1500, 1500V or 1.5kV)")
+    v = float(m.group(1)) * _SUFFIX[m.group(2).lower()]
+    if not math.isfinite(v):
+        raise ValueError(f"not a finite voltage: {text!r}")
+    return v
+
+
+def parse_voltage_list(text: str) -> list[float]:
+    return [parse_voltage(t) for t in text.split(",") if t.strip()]
+
+
+def kv(v: float) -> str:
+    return f"{v / 1e3:.4g} kV"
+
+
+def mm(x: float) -> str:
+    return f"{x * 1e3:.4g} mm"
+
+
+def deg(rad: float) -> str:
+    return f"{math.degrees(rad):.4g}°"

@@ -1,0 +1,248 @@
+"""The model against an independent 60-digit reference, its identities, and its properties."""
+
+from __future__ import annotations
+
+import math
+
+import mpmath as mp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from analysis.actuator import TABLE1, Actuator, ActuatorError, actuator_from_mapping, actuator_from_toml
+from analysis.curve import analyse, equilibrium_states
+from analysis.model import MODES, Design, Equilibrium, emi_stretch
+from analysis.stability import curve_peak, free_equibiaxial_voltage
+from tests.model_cases import CASES
+from tests.reference_model import Reference
+
+TOL = 1e-10
+
+
+def rel(x: float, ref) -> float:
+    ref = mp.mpf(ref)
+    if ref == 0:
+        return abs(float(x))
+    return float(abs(mp.mpf(x) - ref) / abs(ref))
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def case(request):
+    a = CASES[request.param]
+    return request.param, a, Reference(a)
+
+
+def test_initial_deformation_and_scalars(case):
+    name, a, ref = case
+    r = analyse(a)
+    assert rel(r.lambda_1i, ref.lam1i) < TOL, name
+    assert rel(r.length, ref.lam1i * ref.L1) < TOL
+    assert rel(r.alpha_k, ref.ak) < TOL
+    assert rel(r.alpha_B, ref.aB) < TOL
+
+
+def test_failure_and_every_mode(case):
+    name, a, ref = case
+    r = analyse(a)
+    mode, v, lam, ang = ref.failure()
+    assert r.failure_mode == mode, name
+    assert rel(r.failure.voltage, v) < TOL
+    assert rel(r.failure.lam, lam) < TOL
+    assert rel(r.failure.angle, ang) < TOL
+    ref_modes = ref.modes()
+    for m in MODES:
+        got, want = r.modes[m], ref_modes[m]
+        assert (got is None) == (want is None), (name, m)
+        if want is not None:
+            assert rel(got.lam, want) < TOL, (name, m)
+            want_v = 0 if want == ref.lam1i else ref.voltage(want)
+            assert rel(got.voltage, want_v) < TOL, (name, m)
+
+
+def test_angle_along_the_curve(case):
+    """Angles from a millivolt to just below failure, against the reference, to 1e-10 relative."""
+    name, a, ref = case
+    v_fail = analyse(a).failure.voltage
+    if v_fail == 0:  # no curve: every voltage, 0 V included, is at or beyond failure
+        assert np.all(np.isnan(analyse(a, [0.0, 1.0]).lam))
+        return
+    volts = np.concatenate([[0.0, 1e-3, 1e-2, 1.0], np.linspace(0, v_fail, 40)[1:-1], [v_fail * (1 - 1e-6)]])
+    volts = volts[volts < v_fail]
+    r = analyse(a, volts)
+    for V, lam, th in zip(volts, r.lam, r.angle):
+        lam_ref = ref.lam_at(V)
+        assert rel(lam, lam_ref) < TOL, (name, V)
+        assert rel(th, (lam_ref - ref.lam1i) * ref.angle_scale) < TOL, (name, V)
+    beyond = analyse(a, [v_fail, v_fail * 1.01])
+    assert np.all(np.isnan(beyond.lam)) and np.all(np.isnan(beyond.angle))
+
+
+def test_identities_at_zero_voltage():
+    eq = Equilibrium(Design.from_actuator(TABLE1))
+    assert eq.phi_tilde_sq(np.array([0.0]))[0] == 0.0
+    # eq. 21 with Q = 0 is eq. 16: f(λ1i) = 0, evaluated the naive way (cancellation allowed)
+    a, l = TABLE1, float(eq.lam1i[0])
+    f16 = (l - a.prestretch_circ**-2 * l**-3) * a.S0 + a.alpha_k * (l - a.lambda_free)
+    assert abs(f16) < 1e-14 * a.S0
+    assert analyse(a, [0.0]).angle[0] == 0.0
+
+
+def test_small_voltage_angle_is_quadratic_to_full_precision():
+    r = analyse(CASES["consistent"], [1e-3, 1e-2, 1.0])
+    assert r.angle[0] > 0
+    assert r.angle[0] / r.angle[1] == pytest.approx(1e-2, rel=1e-9)
+    assert r.angle[1] / r.angle[2] == pytest.approx(1e-4, rel=1e-7)
+
+
+def test_emi_criterion_is_the_peak_of_the_curve():
+    """Where λ1i > 2λf the EMI stretch of eq. 26 is where Φ(λ) peaks; otherwise it does not exist."""
+    a = TABLE1.with_(prestretch_long=0.3, precompression=1.0, prestretch_circ=1.1,
+                     spring_rate=TABLE1.k / TABLE1.alpha_k, spring_bending_stiffness=1e-12)
+    eq = Equilibrium(Design.from_actuator(a))
+    assert eq.lam1i[0] > 2 * a.lambda_free
+    lam_emi = float(emi_stretch(eq)[0])
+    l1 = float(eq.lam1i[0])
+    # the curve for λ below λ1i has f < 0; scan where Φ² > 0 is defined: here λ1i < λ_EMI
+    assert lam_emi > l1
+    peak_lam, _ = curve_peak(lambda x: float(eq.voltage(np.array([x - l1]))[0]), l1 * 1.0001, 5 * lam_emi)
+    assert peak_lam == pytest.approx(lam_emi, rel=1e-6)
+
+
+def test_generic_emi_finder_on_free_equibiaxial_film():
+    lam, phi = curve_peak(free_equibiaxial_voltage, 1.0001, 4.0)
+    assert lam == pytest.approx(2 ** (1 / 3), rel=1e-8)
+    assert phi == pytest.approx(math.sqrt(2 ** (-2 / 3) - 2 ** (-8 / 3)), rel=1e-12)
+    assert phi == pytest.approx(0.687, abs=5e-4)
+
+
+# ---------- property-based tests over random valid actuators ----------
+
+actuators = st.builds(
+    lambda mu, k, l1p, l2p, ls, N, er, ec, d0: TABLE1.with_(
+        shear_modulus=mu, spring_rate=k, prestretch_long=l1p, prestretch_circ=l2p, precompression=ls,
+        active_layers=N, relative_permittivity=er, breakdown_field=ec, film_thickness=d0),
+    st.floats(5e3, 200e3), st.floats(1e-2, 1e4), st.floats(1.0, 5.0), st.floats(1.0, 5.0),
+    st.floats(0.4, 1.0), st.integers(1, 60), st.floats(2.0, 10.0), st.floats(10e6, 300e6),
+    st.floats(0.2e-3, 2e-3),
+)
+prop = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@prop
+@given(actuators)
+def test_emi_never_met_while_spring_holds(a: Actuator):
+    r = analyse(a)
+    assert r.lambda_1i < 2 * a.lambda_free
+    assert r.modes["EMI"] is None
+
+
+@prop
+@given(actuators, st.lists(st.floats(0.0, 1.0), min_size=2, max_size=20))
+def test_angle_rises_with_voltage_below_failure(a: Actuator, fractions):
+    r0 = analyse(a)
+    volts = np.sort(np.array(fractions)) * r0.failure.voltage * (1 - 1e-9)
+    r = analyse(a, volts)
+    ok = volts < r0.failure.voltage
+    assert np.all(np.isfinite(r.angle[ok]))
+    assert np.all(np.diff(r.angle[ok]) >= 0)
+    assert np.all(np.diff(r.angle[ok])[np.diff(volts[ok]) > 1e-6 * r0.failure.voltage] > 0)
+
+
+@prop
+@given(actuators, st.floats(1e-6, 1.0))
+def test_voltage_state_voltage_round_trip(a: Actuator, frac):
+    r0 = analyse(a)
+    V = frac * r0.failure.voltage * (1 - 1e-9)
+    if V == 0:
+        return
+    r = analyse(a, [V])
+    eq = Equilibrium(Design.from_actuator(a))
+    back = eq.voltage(np.array([r.angle[0] / a.angle_scale]))[0]  # δ without cancellation
+    assert back == pytest.approx(V, rel=1e-9)
+
+
+@prop
+@given(actuators)
+def test_failure_consistent_with_criteria_evaluated_directly(a: Actuator):
+    """At failure the mode's own criterion holds; just below it no criterion is met yet."""
+    r = analyse(a)
+    if r.failure.voltage == 0:
+        return
+    eps = 1e-7
+    s_at = equilibrium_states(a, [r.failure.voltage * (1 - 1e-12)])
+    s_below = equilibrium_states(a, [r.failure.voltage * (1 - eps)])
+    mu = a.shear_modulus
+    if r.failure_mode == "EB":
+        assert s_at["field"][0] == pytest.approx(a.breakdown_field, rel=1e-8)
+    elif r.failure_mode == "LT1":
+        assert abs(s_at["stress_long"][0]) < 1e-6 * mu
+    elif r.failure_mode == "LT2":
+        assert abs(s_at["stress_circ"][0]) < 1e-6 * mu
+    elif r.failure_mode == "STRETCH":
+        assert r.failure.lam == pytest.approx(min(a.stretch_limit, a.lambda_free), rel=1e-12)
+    assert s_below["field"][0] < a.breakdown_field
+    assert s_below["stress_long"][0] > 0 and s_below["stress_circ"][0] > 0
+    assert s_below["lambda"][0] < min(a.stretch_limit, a.lambda_free)
+
+
+# ---------- bad input ----------
+
+def _table(**changes):
+    from dataclasses import asdict
+    d = {k: v for k, v in asdict(TABLE1).items() if v is not None}
+    d.update(changes)
+    return {k: v for k, v in d.items() if v is not None}
+
+
+@pytest.mark.parametrize("key,value,words", [
+    ("shear_modulus", 0.0, "must be > 0"),
+    ("film_thickness", -1e-3, "must be > 0"),
+    ("spring_modulus", float("nan"), "finite"),
+    ("breakdown_field", float("inf"), "finite"),
+    ("active_layers", 2.5, "whole number"),
+    ("active_layers", 0, "whole number"),
+    ("spring_poisson", 0.7, "(-1, 0.5]"),
+    ("relative_permittivity", 0.5, ">= 1"),
+    ("stretch_limit", 1.0, "> 1"),
+    ("precompression", 1.2, "<= 1"),
+    ("coils", "many", "expected a number"),
+    ("wire_diameter", 12e-3, "smaller than spring_outer_radius"),
+    ("coils", 200.0, "solid length"),
+])
+def test_bad_values_name_the_key(key, value, words):
+    with pytest.raises(ActuatorError) as exc:
+        actuator_from_mapping(_table(**{key: value}))
+    assert key in str(exc.value) and words in str(exc.value)
+
+
+def test_missing_and_unknown_keys():
+    d = _table()
+    del d["shear_modulus"]
+    with pytest.raises(ActuatorError, match="shear_modulus: missing"):
+        actuator_from_mapping(d)
+    assert actuator_from_mapping({"preset": "table1"}) == TABLE1
+    assert actuator_from_mapping({"preset": "table1", "shear_modulus": 15e3}).shear_modulus == 15e3
+    with pytest.raises(ActuatorError, match="sheer_modulus: unknown key"):
+        actuator_from_mapping({"preset": "table1", "sheer_modulus": 1.0})
+    with pytest.raises(ActuatorError, match="unknown preset"):
+        actuator_from_mapping({"preset": "table2"})
+    with pytest.raises(ActuatorError, match="not valid TOML"):
+        actuator_from_toml("[actuator\nx=1")
+    with pytest.raises(ActuatorError, match="no \\[actuator\\] table"):
+        actuator_from_toml("x = 1")
+
+
+def test_table1_warnings_say_what_is_wrong():
+    w = " ".join(analyse(TABLE1).warnings)
+    assert "solid length" in w and "half its free length" in w
+    assert analyse(CASES["consistent"]).warnings == []
+    # λ1i lies between λ2p^-1/2 and λf, so a slack film and no room to bend come together
+    w_no_room = analyse(CASES["no_room"]).warnings
+    assert any("film slack" in x for x in w_no_room) and any("no room to bend" in x for x in w_no_room)
+    assert not any("film slack" in x for x in analyse(CASES["nearly_slack"]).warnings)
+
+
+def test_toml_round_trip():
+    a = CASES["consistent"]
+    assert actuator_from_toml(a.to_toml()) == a
