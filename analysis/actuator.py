@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
+
 from scipy.constants import epsilon_0 as EPSILON_0  # CODATA value of the installed SciPy
 
 __all__ = ["Actuator", "ActuatorError", "TABLE1", "EPSILON_0", "load_actuator", "actuator_from_mapping"]
@@ -23,7 +25,11 @@ class ActuatorError(ValueError):
 
 @dataclass(frozen=True)
 class Actuator:
-    """Inputs of the spring-roll model (paper Table 1), SI units."""
+    """Inputs of the spring-roll model (paper Table 1), SI units.
+
+    The derived properties are plain arithmetic, so a copy whose fields are numpy arrays
+    (:func:`analysis.sweep.design_grid`) yields arrays: one formula for one design and a million.
+    """
 
     spring_modulus: float  # E, Pa
     spring_poisson: float  # ν
@@ -75,13 +81,15 @@ class Actuator:
 
     @property
     def S0(self) -> float:
+        """Σ_{n=0}^{N+1} (1 + n c), in closed form."""
         N = self.active_layers
-        return (N + 2) + self.c * (N + 1) * (N + 2) / 2.0
+        return (N + 2) + self.c * ((N + 1) * (N + 2) / 2.0)
 
     @property
     def S1(self) -> float:
+        """Σ_{n=1}^{N} (1 + n c), in closed form."""
         N = self.active_layers
-        return N + self.c * N * (N + 1) / 2.0
+        return N + self.c * (N * (N + 1) / 2.0)
 
     @property
     def alpha_k(self) -> float:
@@ -112,12 +120,12 @@ class Actuator:
     @property
     def voltage_scale(self) -> float:
         """Φ = Φ̃ · voltage_scale, V (eq. 22's normalisation)."""
-        return self.film_thickness * math.sqrt(self.shear_modulus / self.permittivity)
+        return self.film_thickness * np.sqrt(self.shear_modulus / self.permittivity)
 
     @property
     def breakdown_field_tilde(self) -> float:
         """Dimensionless breakdown field Ẽc = Ec √(ε/μ)."""
-        return self.breakdown_field * math.sqrt(self.permittivity / self.shear_modulus)
+        return self.breakdown_field * np.sqrt(self.permittivity / self.shear_modulus)
 
     @property
     def angle_scale(self) -> float:

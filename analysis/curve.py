@@ -90,18 +90,18 @@ def analyse(a: Actuator, voltages=()) -> Analysis:
         raise ValueError("voltages: every voltage must be finite")
     eq = Equilibrium(Design.from_actuator(a))
     deltas = eq.mode_deltas()
-    mode_i, d_fail = eq.failure(deltas)
+    mode_i, d_fail = eq.failure()
     scale = a.angle_scale
     lam1i = float(eq.lam1i[0])
 
-    def state(delta: float) -> ModeState:
-        return ModeState(float(eq.voltage(np.array([delta]))[0]), lam1i + delta, delta * scale)
-
-    modes = {m: (None if np.isnan(deltas[m][0]) else state(float(deltas[m][0]))) for m in MODES}
+    d_modes = np.array([deltas[m][0] for m in MODES])
+    v_modes = eq.voltage(np.nan_to_num(d_modes), np.zeros(len(MODES), dtype=int))
+    modes = {m: (None if np.isnan(dm) else ModeState(float(vm), lam1i + float(dm), float(dm) * scale))
+             for m, dm, vm in zip(MODES, d_modes, v_modes)}
     failure_mode = MODES[int(mode_i[0])]
     fail = modes[failure_mode]
     assert fail is not None
-    delta = eq.delta_at_voltage(V, d_fail) if V.size else np.empty(0)
+    delta = eq.delta_at_voltage(V, float(d_fail[0])) if V.size else np.empty(0)
     return Analysis(a, lam1i, lam1i * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes,
                     V, lam1i + delta, delta * scale, validity_warnings(a, eq))
 

@@ -181,9 +181,10 @@ def test_failure_consistent_with_criteria_evaluated_directly(a: Actuator):
         assert abs(s_at["stress_circ"][0]) < 1e-6 * mu
     elif r.failure_mode == "STRETCH":
         assert r.failure.lam == pytest.approx(min(a.stretch_limit, a.lambda_free), rel=1e-12)
-    assert s_below["field"][0] < a.breakdown_field
-    assert s_below["stress_long"][0] > 0 and s_below["stress_circ"][0] > 0
-    assert s_below["lambda"][0] < min(a.stretch_limit, a.lambda_free)
+    # the direct formulas (λ² − λ⁻²λ2p⁻² − εE²/μ, ...) round at ~1e-15 μ: allow exactly that
+    assert s_below["field"][0] < a.breakdown_field * (1 + 1e-12)
+    assert s_below["stress_long"][0] > -1e-12 * mu and s_below["stress_circ"][0] > -1e-12 * mu
+    assert s_below["lambda"][0] <= min(a.stretch_limit, a.lambda_free) * (1 + 1e-15)
 
 
 # ---------- bad input ----------

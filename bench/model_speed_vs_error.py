@@ -1,0 +1,166 @@
+"""Speed against error for every solver approach, side by side in one run.
+
+For one curve of 1000 voltages with failure analysis: a naive per-voltage scipy.optimize.fsolve on
+eqs. 21-22 (as a lab script would write it), numpy.roots on the notes' quartics, and the project's
+solver; each against an independent 60-digit reference (tests/reference_model.py). Errors are
+reported on a linear grid (0.1 %-99.9 % of the failure voltage) and on a log grid from 1 mV (the
+small-voltage hard case). Then the design-sweep throughput.
+
+    python bench/model_speed_vs_error.py [--designs 1000000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import mpmath as mp
+import numpy as np
+from scipy.optimize import fsolve
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from analysis.actuator import Actuator  # noqa: E402
+from analysis.curve import analyse  # noqa: E402
+from analysis.sweep import sweep  # noqa: E402
+from tests.model_cases import CONSISTENT  # noqa: E402
+from tests.reference_model import Reference  # noqa: E402
+
+
+def naive_fsolve(a: Actuator, volts: np.ndarray):
+    """What a typical lab script does: eqs. 21-22 in (λ, D) solved by fsolve at each voltage."""
+    S0, S1, ak, aB, l2p, lf = a.S0, a.S1, a.alpha_k, a.alpha_B, a.prestretch_circ, a.lambda_free
+    l1i = fsolve(lambda x: (x - l2p**-2 * x**-3) * S0 + ak * (x - lf), 1.0, xtol=1e-14)[0]
+
+    def eqs(x, phi_t):
+        lam, D = x
+        e21 = l2p**-2 * lam**-3 * D**2 * S1 - ((lam - l2p**-2 * lam**-3) * S0 + ak / 2 * (lam + l1i - 2 * lf)
+                                                + aB * (lam - l1i))
+        e22 = phi_t - l2p**-2 * lam**-2 * D
+        return [e21, e22]
+
+    lam = np.empty(volts.size)
+    guess = [l1i, 0.0]
+    for i, V in enumerate(volts):
+        sol = fsolve(eqs, guess, args=(V / a.voltage_scale,), xtol=1e-14)
+        lam[i] = sol[0]
+        guess = sol
+    # failure: each criterion with eq. 21, solved for (λ, D) from a guess near the top of the curve
+    def eq21(lam, D):
+        return l2p**-2 * lam**-3 * D**2 * S1 - ((lam - l2p**-2 * lam**-3) * S0 + ak / 2 * (lam + l1i - 2 * lf)
+                                                + aB * (lam - l1i))
+    Ect = a.breakdown_field_tilde
+    crits = {"EB": lambda lam, D: D - Ect * lam * l2p, "LT1": lambda lam, D: D**2 - (lam**4 * l2p**2 - 1),
+             "LT2": lambda lam, D: D**2 - (lam**2 * l2p**4 - 1)}
+    found = {}
+    for m, c in crits.items():
+        sol, info, ier, _ = fsolve(lambda x: [eq21(*x), c(*x)], [0.5 * (l1i + lf), 10.0], full_output=True, xtol=1e-14)
+        if ier == 1 and l1i < sol[0] <= min(a.stretch_limit, lf):
+            found[m] = sol[0]
+    found["STRETCH"] = min(a.stretch_limit, lf)
+    mode = min(found, key=found.get)
+    lam_f = found[mode]
+    D_f = np.sqrt(l2p**2 * lam_f**3 * ((lam_f - l2p**-2 * lam_f**-3) * S0 + ak / 2 * (lam_f + l1i - 2 * lf)
+                                       + aB * (lam_f - l1i)) / S1)
+    v_fail = D_f * l2p**-2 * lam_f**-2 * a.voltage_scale
+    return (lam - l1i) * a.angle_scale, v_fail, l1i
+
+
+def numpy_roots(a: Actuator, volts: np.ndarray):
+    """A general-purpose polynomial root finder on the notes' quartics, one voltage at a time."""
+    S0, S1, ak, aB, l2p, lf = a.S0, a.S1, a.alpha_k, a.alpha_B, a.prestretch_circ, a.lambda_free
+    c0 = S0 / l2p**2
+
+    def pos_root(coeffs, lower):
+        r = np.roots(coeffs)
+        r = r[(np.abs(r.imag) < 1e-9) & (r.real > lower)].real
+        return r.min() if r.size else np.nan
+
+    l1i = pos_root([S0 + ak, -ak * lf, 0, 0, -c0], 0)
+    A = S0 + ak / 2 + aB
+    b = ak / 2 * (l1i - 2 * lf) - aB * l1i
+    Ect = a.breakdown_field_tilde
+    lam_c = min(a.stretch_limit, lf)
+    cands = [pos_root([A, b, -S1 * Ect**2, 0, -c0], l1i),
+             pos_root([(A - S1) * l2p**2, b * l2p**2, 0, 0, S1 - S0], l1i),
+             pos_root([A * l2p**2, b * l2p**2, -S1 * l2p**4, 0, S1 - S0], l1i), lam_c]
+    lam_f = min(c for c in cands if np.isfinite(c) and c <= lam_c)
+    f = lambda lam: (lam - l2p**-2 * lam**-3) * S0 + ak / 2 * (lam + l1i - 2 * lf) + aB * (lam - l1i)  # noqa: E731
+    v_fail = np.sqrt(f(lam_f) / (lam_f * l2p**2 * S1)) * a.voltage_scale
+    lam = np.array([pos_root([A - (V / a.voltage_scale) ** 2 * l2p**2 * S1, b, 0, 0, -c0], l1i - 1e-12)
+                    for V in volts])
+    return (lam - l1i) * a.angle_scale, v_fail, l1i
+
+
+def project(a: Actuator, volts: np.ndarray):
+    r = analyse(a, volts)
+    return r.angle, r.failure.voltage, r.lambda_1i
+
+
+def worst_error(angles, v_fail, l1i, ref, ref_angles, ref_fail):
+    errs = [abs(float((mp.mpf(v_fail) - ref_fail) / ref_fail)), abs(float((mp.mpf(l1i) - ref.lam1i) / ref.lam1i))]
+    for x, y in zip(angles, ref_angles):
+        errs.append(float(abs(mp.mpf(x) - y) / abs(y)) if y != 0 else abs(x))
+    return max(errs)
+
+
+def timed(fn, *args, repeat: int):
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn(*args)
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--designs", type=int, default=1_000_000)
+    args = ap.parse_args()
+    a = CONSISTENT
+    ref = Reference(a)
+    _, ref_fail, _, _ = ref.failure()
+    vf = float(ref_fail)
+    grids = {"linear": np.linspace(1e-3 * vf, 0.999 * vf, 1000), "log from 1 mV": np.geomspace(1e-3, 0.999 * vf, 1000)}
+    refs = {g: [(ref.lam_at(V) - ref.lam1i) * ref.angle_scale for V in v] for g, v in grids.items()}
+    print(f"actuator: Table 1 with mu = 15 kPa, k = 200 N/m (failure {vf / 1e3:.4f} kV); 1000 voltages per curve")
+    print(f"{'approach':<34}{'time / curve':>14}{'vs project':>12}{'worst rel. err (linear)':>26}{'(log from 1 mV)':>18}")
+    rows = []
+    for name, fn, rep in (("naive fsolve per voltage (eqs 21-22)", naive_fsolve, 3),
+                          ("numpy.roots per voltage (quartics)", numpy_roots, 2),
+                          ("project (bracketed Newton in δ)", project, 20)):
+        t, out = timed(fn, a, grids["linear"], repeat=rep)
+        e_lin = worst_error(*out, ref, refs["linear"], ref_fail)
+        e_log = worst_error(*fn(a, grids["log from 1 mV"]), ref, refs["log from 1 mV"], ref_fail)
+        rows.append((name, t, e_lin, e_log))
+    t_proj = rows[-1][1]
+    for name, t, e_lin, e_log in rows:
+        print(f"{name:<34}{t * 1e3:>11.3f} ms{t / t_proj:>11.0f}x{e_lin:>26.2e}{e_log:>18.2e}")
+
+    rng = np.random.default_rng(0)
+    n = args.designs
+    kw = dict(prestretch_long=rng.uniform(1, 5, n), prestretch_circ=rng.uniform(1, 5, n),
+              precompression=rng.uniform(0.4, 1, n))
+    sweep(a, **{k: v[:1000] for k, v in kw.items()})  # warm-up
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        res = sweep(a, **kw)
+        best = min(best, time.perf_counter() - t)
+    m = 300
+    t = time.perf_counter()
+    for i in range(m):
+        analyse(a.with_(**{k: float(v[i]) for k, v in kw.items()}))
+    per_design_loop = (time.perf_counter() - t) / m
+    print(f"\ndesign sweep, {n:,} random designs (λ1p, λ2p ∈ [1, 5], λs ∈ [0.4, 1]), one core:")
+    print(f"  vectorised sweep: {n / best:,.0f} designs/s  ({best:.3f} s)")
+    print(f"  one analyse() per design in a Python loop: {1 / per_design_loop:,.0f} designs/s "
+          f"(sweep is {per_design_loop * n / best:.0f}x faster)")
+    names, counts = np.unique(res.mode_names(), return_counts=True)
+    print("  failure modes: " + ", ".join(f"{k} {c / n:.1%}" for k, c in zip(names, counts)))
+
+
+if __name__ == "__main__":
+    main()
