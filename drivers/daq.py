@@ -1,0 +1,121 @@
+"""DAQ: clocked analog output with synchronized analog input (amplifier monitors, laser analog out).
+
+:class:`DaqBackend` is the seam: :class:`NidaqmxBackend` on NI hardware (optional ``nidaqmx``
+package, which imports without the NI driver; a task then raises DaqNotFoundError, reported here
+as a clear InstrumentLost), and ``drivers.sim.daq_sim.SimulatedDaq`` on the simulated bench.
+Synchronisation follows NI's ai_ao_sync example: both tasks on one sample clock, AO started on
+``ai/StartTrigger``, AO written without auto-start, AO started before AI.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from .errors import InstrumentError, InstrumentLost, SafetyError
+
+
+class DaqBackend(Protocol):
+    def configure(self, ao_channel: str, ai_channels: Sequence[str], rate: float, ao_range: tuple[float, float]) -> None: ...
+    def write_ao(self, volts: np.ndarray) -> None: ...
+    def start(self) -> None: ...
+    def read_ai(self, n: int, timeout: float) -> np.ndarray: ...
+    def stop(self) -> None: ...
+    def safe_state(self) -> list[str]: ...
+    @property
+    def identity(self) -> str: ...
+
+
+def nidaqmx_available() -> tuple[bool, str]:
+    """Whether NI-DAQmx can be used here, and why not."""
+    try:
+        import nidaqmx  # noqa: F401
+    except ImportError:
+        return False, "the optional 'nidaqmx' package is not installed (pip install '.[daq]')"
+    try:
+        import nidaqmx.system
+
+        devices = list(nidaqmx.system.System.local().devices)
+    except Exception as exc:  # noqa: BLE001 - DaqNotFoundError and friends
+        return False, f"NI-DAQmx driver not found ({type(exc).__name__}: {exc})"
+    return True, ", ".join(d.name for d in devices) or "no devices"
+
+
+class NidaqmxBackend:
+    """Clocked AO + AI on one NI device (hardware-timed, ends at 0 V by construction of the waveform)."""
+
+    def __init__(self, device: str):
+        ok, why = nidaqmx_available()
+        if not ok:
+            raise InstrumentLost(f"DAQ {device!r}: {why}")
+        import nidaqmx
+
+        self._nidaqmx = nidaqmx
+        self.device = device
+        self.ao = self.ai = None
+        self._ao_channel = ""
+        self._ai_n = 0
+
+    @property
+    def identity(self) -> str:
+        try:
+            d = self._nidaqmx.system.Device(self.device)
+            return f"NI {d.product_type} {self.device} s/n {d.serial_num}"
+        except Exception:  # noqa: BLE001
+            return f"NI {self.device}"
+
+    def configure(self, ao_channel, ai_channels, rate, ao_range) -> None:
+        from nidaqmx.constants import AcquisitionType
+
+        nd = self._nidaqmx
+        self.ai, self.ao = nd.Task(), nd.Task()
+        for ch in ai_channels:
+            self.ai.ai_channels.add_ai_voltage_chan(f"{self.device}/{ch}")
+        self._ai_n = len(ai_channels)
+        self._ao_channel = f"{self.device}/{ao_channel}"
+        self.ao.ao_channels.add_ao_voltage_chan(self._ao_channel, min_val=ao_range[0], max_val=ao_range[1])
+        self.ai.timing.cfg_samp_clk_timing(rate, sample_mode=AcquisitionType.CONTINUOUS)
+        self.ao.timing.cfg_samp_clk_timing(rate, sample_mode=AcquisitionType.FINITE)
+        self.ao.triggers.start_trigger.cfg_dig_edge_start_trig(f"/{self.device}/ai/StartTrigger")
+
+    def write_ao(self, volts) -> None:
+        v = np.asarray(volts, float)
+        if v.size and (abs(v[-1]) > 1e-9):
+            raise SafetyError("DAQ: the AO waveform must end at 0 V")
+        self.ao.write(v, auto_start=False)
+
+    def start(self) -> None:
+        self.ao.start()
+        self.ai.start()
+
+    def read_ai(self, n, timeout) -> np.ndarray:
+        from nidaqmx.stream_readers import AnalogMultiChannelReader
+
+        buf = np.zeros((self._ai_n, n))
+        try:
+            AnalogMultiChannelReader(self.ai.in_stream).read_many_sample(buf, n, timeout=timeout)
+        except self._nidaqmx.errors.DaqError as exc:
+            raise InstrumentError(f"DAQ read: {exc}") from exc
+        return buf
+
+    def stop(self) -> None:
+        for t in (self.ao, self.ai):
+            if t is not None:
+                t.stop()
+
+    def safe_state(self) -> list[str]:
+        failed = []
+        for t in (self.ao, self.ai):
+            try:
+                if t is not None:
+                    t.close()
+            except Exception as exc:  # noqa: BLE001
+                failed.append(f"close task: {exc}")
+        try:
+            with self._nidaqmx.Task() as t:
+                t.ao_channels.add_ao_voltage_chan(self._ao_channel)
+                t.write(0.0, auto_start=True)
+        except Exception as exc:  # noqa: BLE001
+            failed.append(f"AO to 0 V: {exc}")
+        return failed

@@ -1,0 +1,228 @@
+"""SCPI function generator driving the amplifier input (Keysight 33500B first).
+
+Talks to a pyvisa resource it is given (``write``, ``query``, ``timeout``), so it runs on a real
+instrument (VXI-11 or the 5025 socket) and on the simulator alike.
+
+Safety, before any level: output off, voltage limits off, output load set to high impedance and
+read back (the 50 Ω default doubles the real voltage into the Trek's input; at 1000 V/V, "5 V"
+becomes 10 kV), limits set to the bench's source range and switched on, error queue drained. Every
+level the driver sends is also checked in software against that range. :meth:`safe_state` works
+from any state and never raises.
+
+Dialects (syntax from the Keysight 33500 guide as used by PyMeasure and QCoDeS; the 33210A/33220A
+and Rigol DG1000Z entries are from their programming guides and unconfirmed on hardware):
+- 33500B: two channels (``SOUR1:``, ``OUTP1``), ``VOLT:LIM``, arbitrary waveforms ``DATA:ARB``.
+- 33210A/33220A: one channel (no channel suffix), no voltage limits (software clamp only), arbitrary
+  waveforms through ``DATA VOLATILE``/``FUNC:USER`` (not implemented here: use DC steps or a DAQ).
+- Rigol DG1000Z: ``:OUTP1:LOAD INF`` (reads back 9.9E37), ``:SOUR1:APPL:SIN``; no limits command used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DeviceError, GarbledReply, InstrumentError, InstrumentLost, InstrumentTimeout, SafetyError
+
+
+@dataclass(frozen=True)
+class Dialect:
+    name: str
+    channels: int
+    limits: bool
+    arb: bool
+    colon: str = ""  # Rigol prefers a leading ':'
+
+    def src(self, ch: int) -> str:
+        return f"{self.colon}SOUR{ch}:" if self.channels > 1 else f"{self.colon}SOUR:"
+
+    def outp(self, ch: int) -> str:
+        return f"{self.colon}OUTP{ch}" if self.channels > 1 else f"{self.colon}OUTP"
+
+
+DIALECTS = {
+    "33500": Dialect("Keysight 33500B", 2, limits=True, arb=True),
+    "33210": Dialect("Keysight 33210A/33220A", 1, limits=False, arb=False),
+    "DG1000Z": Dialect("Rigol DG1000Z", 2, limits=False, arb=False, colon=":"),
+}
+
+
+def detect_dialect(idn: str) -> Dialect:
+    model = idn.split(",")[1].strip().upper() if idn.count(",") >= 1 else ""
+    if model.startswith(("335", "336")):
+        return DIALECTS["33500"]
+    if model.startswith(("3321", "3322", "3312")):
+        return DIALECTS["33210"]
+    if model.startswith("DG1"):
+        return DIALECTS["DG1000Z"]
+    raise InstrumentError(f"function generator {idn!r}: no known SCPI dialect (33500B, 33210A/33220A, DG1000Z)")
+
+
+class FunctionGenerator:
+    """One channel of a SCPI function generator, on a given pyvisa resource."""
+
+    def __init__(self, resource, channel: int = 1, dialect: Dialect | None = None):
+        self.res = resource
+        self.channel = channel
+        self.idn = self.query("*IDN?")
+        self.dialect = dialect or detect_dialect(self.idn)
+        if not 1 <= channel <= self.dialect.channels:
+            raise InstrumentError(f"{self.dialect.name} has no channel {channel}")
+        self.v_low: float | None = None
+        self.v_high: float | None = None
+
+    # ---- transport ----
+    def _call(self, fn, cmd: str):
+        import pyvisa
+
+        try:
+            return fn(cmd)
+        except pyvisa.errors.VisaIOError as exc:
+            if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
+                raise InstrumentTimeout(f"generator: no reply to {cmd!r} ({exc.abbreviation})") from exc
+            raise InstrumentLost(f"generator: link error on {cmd!r} ({exc.abbreviation})") from exc
+        except (OSError, ConnectionError, pyvisa.errors.InvalidSession) as exc:
+            raise InstrumentLost(f"generator: link lost on {cmd!r} ({exc})") from exc
+
+    def write(self, cmd: str) -> None:
+        self._call(self.res.write, cmd)
+
+    def query(self, cmd: str) -> str:
+        return str(self._call(self.res.query, cmd)).strip()
+
+    def sync(self) -> None:
+        """Wait until every command sent so far has been executed (*OPC?)."""
+        if self.query("*OPC?") != "1":
+            raise GarbledReply("generator: *OPC? did not answer 1")
+
+    def query_float(self, cmd: str) -> float:
+        text = self.query(cmd)
+        try:
+            return float(text)
+        except ValueError:
+            raise GarbledReply(f"generator: {cmd!r} answered {text!r}, not a number") from None
+
+    def errors(self, limit: int = 32) -> list[str]:
+        """Drain the error queue (bounded: a broken instrument cannot hang us)."""
+        out = []
+        for _ in range(limit):
+            e = self.query(f"{self.dialect.colon}SYST:ERR?")
+            if e.startswith(("+0", "0,", "0")) and "no error" in e.lower():
+                return out
+            out.append(e)
+        return out
+
+    def check_errors(self, context: str) -> None:
+        errs = self.errors()
+        if errs:
+            raise DeviceError(f"generator after {context}: {'; '.join(errs)}", errs[0].split(",")[0])
+
+    # ---- configuration ----
+    def prepare(self, v_low: float, v_high: float) -> None:
+        """Output off, high-impedance load verified, limits [v_low, v_high] on. Required before levels."""
+        if not (math.isfinite(v_low) and math.isfinite(v_high) and v_low <= 0.0 <= v_high):
+            raise SafetyError(f"source range [{v_low}, {v_high}] V must be finite and contain 0 V")
+        d, ch = self.dialect, self.channel
+        self.v_low = self.v_high = None
+        self.write(f"{d.outp(ch)} OFF")
+        if d.limits:
+            self.write(f"{d.src(ch)}VOLT:LIM:STAT OFF")
+        self.write(f"{d.outp(ch)}:LOAD INF")
+        load = self.query_float(f"{d.outp(ch)}:LOAD?")
+        if load < 1e37:
+            raise SafetyError(f"generator output load reads back {load:g} Ω, not high impedance: at that setting "
+                              "the real voltage into the amplifier would be (R+50)/R times the programmed one; "
+                              "refusing to arm")
+        if d.limits:
+            self.write(f"{d.src(ch)}VOLT:LIM:HIGH {v_high:.6g}")
+            self.write(f"{d.src(ch)}VOLT:LIM:LOW {v_low:.6g}")
+            self.write(f"{d.src(ch)}VOLT:LIM:STAT ON")
+        self.write(f"{d.src(ch)}APPL:DC DEF,DEF,0")
+        self.check_errors("prepare")
+        self.v_low, self.v_high = v_low, v_high
+
+    def _check_level(self, *volts: float) -> None:
+        if self.v_low is None or self.v_high is None:
+            raise SafetyError("generator: prepare() (high-impedance load verified, limits set) must come first")
+        for v in volts:
+            if not math.isfinite(v) or v < self.v_low - 1e-12 or v > self.v_high + 1e-12:
+                raise SafetyError(f"generator: {v!r} V is outside the source range [{self.v_low}, {self.v_high}] V")
+
+    def set_dc(self, volts: float) -> None:
+        """A DC level set from software: it stays on if the host dies (prefer :meth:`upload_arb`)."""
+        self._check_level(volts)
+        self.write(f"{self.dialect.src(self.channel)}APPL:DC DEF,DEF,{volts:.6g}")
+        self.sync()
+
+    def sine(self, freq: float, v_low: float, v_high: float) -> None:
+        """Continuous sine between v_low and v_high (e.g. 0-6 V for a 0-6 kV crawler drive)."""
+        self._check_level(v_low, v_high)
+        if not (math.isfinite(freq) and freq > 0):
+            raise SafetyError(f"generator: frequency {freq!r} Hz must be finite and > 0")
+        s = self.dialect.src(self.channel)
+        self.write(f"{s}APPL:SIN {freq:.9g},{v_high - v_low:.6g},{(v_high + v_low) / 2:.6g}")
+        self.check_errors("sine")
+
+    def burst(self, ncycles: int) -> None:
+        """Arm a bus-triggered burst of ncycles of the present waveform; it rests at its start level."""
+        if not 1 <= int(ncycles) <= 100_000_000:
+            raise SafetyError(f"generator: burst count {ncycles!r} out of range")
+        s = self.dialect.src(self.channel)
+        self.write(f"{s}BURS:MODE TRIG")
+        self.write(f"{s}BURS:NCYC {int(ncycles)}")
+        self.write(f"{self.dialect.colon}TRIG{self.channel if self.dialect.channels > 1 else ''}:SOUR BUS")
+        self.write(f"{s}BURS:STAT ON")
+        self.sync()
+
+    def upload_arb(self, name: str, volts: np.ndarray, sample_rate: float) -> None:
+        """Load a waveform (in source volts) that starts and ends at 0 V, played as one burst.
+
+        A hardware-timed waveform ending at 0 V leaves the amplifier at 0 V even if the host dies.
+        """
+        if not self.dialect.arb:
+            raise InstrumentError(f"{self.dialect.name}: arbitrary waveforms not supported by this driver")
+        v = np.asarray(volts, dtype=float)
+        if not 8 <= v.size <= 65536:
+            raise SafetyError(f"generator: an arbitrary waveform needs 8-65536 points, got {v.size}")
+        if abs(v[0]) > 1e-9 or abs(v[-1]) > 1e-9:
+            raise SafetyError("generator: the waveform must start and end at 0 V")
+        self._check_level(float(v.min()), float(v.max()))
+        hi, lo = max(float(v.max()), 1e-3), min(float(v.min()), 0.0)
+        norm = (2 * v - (hi + lo)) / (hi - lo)
+        s = self.dialect.src(self.channel)
+        self.write(f"{s}DATA:VOL:CLE")
+        self.write(f"{s}DATA:ARB {name}," + ",".join(f"{x:.6f}" for x in norm))
+        self.write(f"{s}FUNC ARB")
+        self.write(f"{s}FUNC:ARB {name}")
+        self.write(f"{s}FUNC:ARB:SRAT {sample_rate:.9g}")
+        self.write(f"{s}FUNC:ARB:FILT STEP")
+        self.write(f"{s}VOLT:LOW {lo:.6g}")  # low first: from the default ±50 mV, high first would
+        self.write(f"{s}VOLT:HIGH {hi:.6g}")  # pass through a level below a 0 V limit
+        self.burst(1)
+        self.check_errors("upload_arb")
+
+    def trigger(self) -> None:
+        self.write("*TRG")
+        self.sync()
+
+    def output(self, on: bool) -> None:
+        if on and self.v_low is None:
+            raise SafetyError("generator: prepare() must come before the output is switched on")
+        self.write(f"{self.dialect.outp(self.channel)} {'ON' if on else 'OFF'}")
+        self.sync()
+
+    def safe_state(self) -> list[str]:
+        """Output off and 0 V, from any state; never raises. Returns what could not be done."""
+        failed = []
+        s, o = self.dialect.src(self.channel), self.dialect.outp(self.channel)
+        for cmd in (f"{o} OFF", f"{s}BURS:STAT OFF", f"{s}APPL:DC DEF,DEF,0", f"{o} OFF", "*OPC?"):
+            try:
+                if cmd.endswith("?"):
+                    self.query(cmd)
+                else:
+                    self.write(cmd)
+            except Exception as exc:  # noqa: BLE001 - the safe state must try every step
+                failed.append(f"{cmd}: {exc}")
+        return failed

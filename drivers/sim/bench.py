@@ -1,0 +1,300 @@
+"""The simulated bench: generator (or DAQ AO) → Trek amplifier → actuator → laser, coupled.
+
+The unchanged drivers talk to it over real byte streams: the generator simulator on a TCP socket
+(pyvisa-py), the LK-G3000 simulator on a pty (pyserial); the DAQ is simulated at the API seam
+(drivers.daq.DaqBackend), since NI-DAQmx has no byte protocol to speak.
+
+Physics advances lazily to the clock's time whenever anything is observed, in substeps (≤ 0.5 ms
+while the source moves; one exact step while it holds still):
+- amplifier: gain, output clipped to its rating, slew-limited; current C(λ) dV/dt + V/R_leak;
+  overcurrent (beyond the 1 ms peak, or beyond the DC rating for > 1 ms) trips the output to 0 V;
+  monitors with noise;
+- actuator: the model's angle (drivers.sim.scene) followed with a first-order lag; breakdown at a
+  voltage drawn near the model's failure voltage (or set in the faults), seen as a current spike
+  and a collapse of the output voltage; a broken actuator stays a short;
+- laser: the forward ray cast of drivers.sim.scene, plus a reference offset and noise, within the
+  sensor's range.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from analysis.actuator import Actuator
+from analysis.electrical import capacitance
+from drivers.clock import Clock, VirtualClock
+from drivers.errors import SafetyError
+from drivers.trek import TrekSpec
+
+from .faults import Faults
+from .generator_sim import GeneratorSimulator
+from .keyence_sim import KeyenceSimulator
+from .scene import BendingScene, CrawlerScene
+
+
+@dataclass
+class SimSettings:
+    """Everything about the simulated rig that a real rig would have as physics."""
+
+    actuator: Actuator
+    scene: str = "bending"  # or "crawler"
+    seed: int = 0
+    lag_time: float = 0.02  # s, the actuator's mechanical lag
+    leak_resistance: float = 1e11  # Ω
+    breakdown_spread: float = 0.03  # relative σ of the breakdown voltage about the model's failure
+    laser_surface: str = "active"  # the surface the spot is on: "active" (convex) or "inactive"
+    laser_offset: float = 0.5e-3  # m, the reading at rest (the analysis zeroes on the 0 V reading)
+    laser_noise: float = 0.5e-6  # m rms
+    laser_full_scale: float = 0.04  # m (e.g. LK-G152: ±40 mm)
+    laser_baud: int | None = None  # pace the pty at this baud rate (None: as fast as possible)
+    monitor_noise: float = 1e-4  # V rms on the monitor outputs
+    amplifier: TrekSpec = field(default_factory=TrekSpec)
+    faults: Faults = field(default_factory=Faults)
+
+
+class SimulatedBench:
+    """A running simulated rig. Use as a context manager; ``close()`` stops the simulators."""
+
+    MAX_STEP = 5e-4
+
+    def __init__(self, settings: SimSettings, clock: Clock | None = None):
+        self.s = settings
+        self.clock = clock or VirtualClock()
+        self.rng = random.Random(settings.seed)
+        self.np_rng = np.random.default_rng(settings.seed)
+        self._lock = threading.RLock()
+        a = settings.actuator
+        self.bending = BendingScene(a)
+        self.crawler = CrawlerScene() if settings.scene == "crawler" else None
+        f = settings.faults
+        self.breakdown_voltage = (f.breakdown_voltage if f.breakdown_voltage is not None else
+                                  self.bending.failure.voltage * (1 + settings.breakdown_spread * self.rng.gauss(0, 1)))
+        # state (the truth tests assert on)
+        self.t = self.clock.now()
+        self.output = 0.0  # V at the amplifier output
+        self.current = 0.0  # A
+        self.theta = 0.0  # rad
+        self.position = 0.0  # m, crawler
+        self.tripped = False
+        self.broken = False
+        self.peak_output = 0.0
+        self.peak_current = 0.0
+        self.laser_distance = self.bending.length  # m from the clamp: the tip
+        self._over_dc_for = 0.0
+        self._daq_ao: tuple[float, float, np.ndarray] | None = None  # (t0, rate, volts)
+        self.generator = GeneratorSimulator(clock=self.clock.now, faults=f)
+        self.laser = KeyenceSimulator(self._laser_values, baud=settings.laser_baud, clock=self.clock.now,
+                                      faults=f, full_scale=settings.laser_full_scale, seed=settings.seed)
+
+    # ---- lifecycle ----
+    def close(self) -> None:
+        self.laser.close()
+        self.generator.close()
+
+    def __enter__(self) -> "SimulatedBench":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def generator_address(self) -> str:
+        return self.generator.address
+
+    @property
+    def laser_port(self) -> str:
+        return self.laser.port
+
+    def move_laser(self, distance: float) -> None:
+        """The operator moves the spot to ``distance`` (m) from the clamp."""
+        with self._lock:
+            self.advance()
+            self.laser_distance = float(distance)
+
+    # ---- the source the amplifier sees ----
+    def source_voltage(self, t: float) -> float:
+        if self._daq_ao is not None:
+            t0, rate, wave = self._daq_ao
+            k = int((t - t0) * rate)
+            return 0.0 if k < 0 else float(wave[min(k, wave.size - 1)])
+        return self.generator.output_voltage(t)
+
+    def daq_play(self, t0: float, rate: float, volts: np.ndarray) -> None:
+        with self._lock:
+            self.advance()
+            self._daq_ao = (t0, rate, np.asarray(volts, float))
+
+    def daq_stop(self) -> None:
+        with self._lock:
+            self.advance()
+            self._daq_ao = None
+
+    # ---- physics ----
+    def advance(self, t: float | None = None) -> None:
+        """Integrate the rig up to time t (default: the clock's now)."""
+        with self._lock:
+            t = self.clock.now() if t is None else t
+            while self.t < t - 1e-12:
+                static = self._source_static()
+                dt = (t - self.t) if static else min(self.MAX_STEP, t - self.t)
+                self._step(dt)
+
+    def _source_static(self) -> bool:
+        if self._daq_ao is not None:
+            return False
+        c = self.generator.ch[1]
+        moving = c.output and (c.func != "DC")
+        settled = abs(self._target(self.t) - self.output) < 1e-9 and abs(self.theta - self._theta_eq()) < 1e-12
+        return not moving and settled
+
+    def _target(self, t: float) -> float:
+        return 0.0 if (self.tripped or self.broken) else self._unbroken_target(t)
+
+    def _unbroken_target(self, t: float) -> float:
+        spec = self.s.amplifier
+        v = spec.gain * spec.polarity * self.source_voltage(t)
+        return max(-spec.max_output, min(spec.max_output, v))
+
+    def _theta_eq(self) -> float:
+        return self.bending.equilibrium_angle(self.output) if not self.broken else self.theta
+
+    def _step(self, dt: float) -> None:
+        spec, s = self.s.amplifier, self.s
+        t_new = self.t + dt
+        target = self._target(t_new)
+        dv = max(-spec.slew_rate * dt, min(spec.slew_rate * dt, target - self.output))
+        v_new = self.output + dv
+        lam = self.bending.lambda_1i + self.theta / self.bending.actuator.angle_scale
+        c = float(capacitance(self.bending.actuator, lam))
+        i = c * dv / dt + v_new / s.leak_resistance
+        if s.faults.overcurrent_at is not None and t_new >= s.faults.overcurrent_at and not self.tripped:
+            i = max(i, 2 * spec.peak_current)
+        if self.broken:
+            # a shorted film: the amplifier (short-circuit protected) sits at its current limit
+            # while it is commanded, and the output voltage stays collapsed
+            v_new = 0.0
+            i = spec.dc_current if abs(self._unbroken_target(t_new)) > 1.0 else 0.0
+        elif abs(v_new) >= self.breakdown_voltage:
+            self.broken = True  # breakdown: a current spike and a collapse of the output voltage
+            i, v_new = 2.5 * spec.peak_current, 0.0
+        else:
+            self._over_dc_for = self._over_dc_for + dt if abs(i) > spec.dc_current else 0.0
+            if abs(i) > spec.peak_current or self._over_dc_for > 1e-3:
+                self.tripped = True  # the amplifier's overcurrent protection: output to 0 V
+                v_new = 0.0
+        self.peak_current = max(self.peak_current, abs(i))
+        if self.crawler is not None and self.generator.ch[1].output and self.generator.ch[1].func == "SIN":
+            g = self.generator.ch[1]
+            vpp = g.ampl * g.factor * spec.gain
+            self.position += self.crawler.stride(g.freq, vpp) * g.freq * dt if not (self.tripped or self.broken) else 0.0
+        self.output, self.current, self.t = v_new, i, t_new
+        self.peak_output = max(self.peak_output, abs(v_new))
+        if not self.broken:
+            th_eq = self.bending.equilibrium_angle(v_new)
+            self.theta = th_eq + (self.theta - th_eq) * math.exp(-dt / s.lag_time)
+
+    # ---- what the instruments see ----
+    def monitors(self) -> tuple[float, float]:
+        """(voltage monitor V, current monitor V) now, with noise."""
+        with self._lock:
+            self.advance()
+            spec, n = self.s.amplifier, self.s.monitor_noise
+            return (self.output / spec.voltage_monitor + self.rng.gauss(0, n),
+                    self.current / spec.current_monitor + self.rng.gauss(0, n))
+
+    def displacement(self, t: float | None = None) -> float | None:
+        """The true laser displacement at t (default now), in m; None when the beam misses."""
+        with self._lock:
+            self.advance(t)
+            if self.crawler is not None:
+                return self.position
+            return self.bending.surface_height(self.theta, self.laser_distance, self.s.laser_surface)
+
+    def _laser_values(self) -> tuple[float | None, float | None]:
+        d = self.displacement()
+        if d is None:
+            return None, None
+        v = self.s.laser_offset + d + self.rng.gauss(0, self.s.laser_noise)
+        return v, v
+
+    def reset_actuator(self) -> None:
+        """A fresh actuator (for tests): not broken, amplifier not tripped."""
+        with self._lock:
+            self.broken = self.tripped = False
+
+
+class SimulatedDaq:
+    """The DAQ backend on the simulated bench: AO drives the amplifier, AI samples its monitors."""
+
+    SIGNALS = ("voltage_monitor", "current_monitor", "laser_analog")
+
+    def __init__(self, bench: SimulatedBench, laser_volts_per_m: float = 250.0):
+        self.bench = bench
+        self.laser_scale = laser_volts_per_m  # the controller's analog out (±10 V over ±40 mm)
+        self.rate = 1000.0
+        self.ai: list[str] = []
+        self._wave: np.ndarray | None = None
+        self._t0: float | None = None
+        self._read = 0
+
+    @property
+    def identity(self) -> str:
+        return "Simulated DAQ (NI-DAQmx API seam)"
+
+    def configure(self, ao_channel, ai_channels, rate, ao_range) -> None:
+        for ch in ai_channels:
+            if ch not in self.SIGNALS:
+                raise ValueError(f"simulated DAQ: unknown AI signal {ch!r} (one of {', '.join(self.SIGNALS)})")
+        self.ai, self.rate, self.ao_range = list(ai_channels), float(rate), ao_range
+
+    def write_ao(self, volts) -> None:
+        v = np.asarray(volts, float)
+        if v.size and abs(v[-1]) > 1e-9:
+            raise SafetyError("DAQ: the AO waveform must end at 0 V")
+        if v.size and (v.min() < self.ao_range[0] - 1e-12 or v.max() > self.ao_range[1] + 1e-12):
+            raise SafetyError(f"DAQ: AO waveform outside {self.ao_range} V")
+        self._wave = v
+
+    def start(self) -> None:
+        self._t0 = self.bench.clock.now()
+        self._read = 0
+        if self._wave is not None:
+            self.bench.daq_play(self._t0, self.rate, self._wave)
+
+    def read_ai(self, n: int, timeout: float) -> np.ndarray:
+        """n samples per channel at the sample clock; blocks (advances the clock) until acquired."""
+        if self._t0 is None:
+            raise RuntimeError("DAQ: read before start")
+        t_end = self._t0 + (self._read + n) / self.rate
+        wait = t_end - self.bench.clock.now()
+        if wait > timeout:
+            from drivers.errors import InstrumentTimeout
+            raise InstrumentTimeout(f"DAQ: {n} samples need {wait:.3g} s > timeout {timeout:.3g} s")
+        self.bench.clock.sleep(max(wait, 0.0))
+        out = np.empty((len(self.ai), n))
+        b = self.bench
+        for k in range(n):
+            b.advance(self._t0 + (self._read + k + 1) / self.rate)
+            vm, im = (b.output / b.s.amplifier.voltage_monitor + b.rng.gauss(0, b.s.monitor_noise),
+                      b.current / b.s.amplifier.current_monitor + b.rng.gauss(0, b.s.monitor_noise))
+            d = b.displacement(self._t0 + (self._read + k + 1) / self.rate)
+            sig = {"voltage_monitor": vm, "current_monitor": im,
+                   "laser_analog": (math.nan if d is None else (b.s.laser_offset + d) * self.laser_scale)}
+            for j, ch in enumerate(self.ai):
+                out[j, k] = sig[ch]
+        self._read += n
+        return out
+
+    def stop(self) -> None:
+        self.bench.daq_stop()
+        self._t0 = None
+
+    def safe_state(self) -> list[str]:
+        self.bench.daq_stop()
+        self._wave = None
+        return []

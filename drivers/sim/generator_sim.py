@@ -1,0 +1,343 @@
+"""A SCPI function-generator simulator (Keysight 33500B behaviour) on a TCP socket.
+
+The unchanged driver reaches it through pyvisa-py as ``TCPIP::127.0.0.1::<port>::SOCKET``. It
+models what matters for safety: the output-load setting (50 Ω by default; into the amplifier's
+high-impedance input the real voltage is (R + 50)/R times the programmed one, twice at 50 Ω),
+voltage limits (a level beyond them is clipped and queues "Settings conflict"; the load cannot be
+changed while limits are on), burst and arbitrary-waveform playback, and the level the output
+rests at afterwards. It leaves out: the output's own rise time and filters, sweep/modulation, and
+every function but DC, SIN and ARB.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .faults import Faults
+
+INF_LOAD = 9.9e37
+LONG = {"SOURCE": "SOUR", "OUTPUT": "OUTP", "FUNCTION": "FUNC", "FREQUENCY": "FREQ", "VOLTAGE": "VOLT",
+        "OFFSET": "OFFS", "LIMIT": "LIM", "BURST": "BURS", "STATE": "STAT", "NCYCLES": "NCYC",
+        "TRIGGER": "TRIG", "SYSTEM": "SYST", "ERROR": "ERR", "APPLY": "APPL", "VOLATILE": "VOL",
+        "CLEAR": "CLE", "SRATE": "SRAT", "FILTER": "FILT", "HIGH": "HIGH", "LOW": "LOW", "MODE": "MODE",
+        "UNIT": "UNIT", "LOAD": "LOAD", "DATA": "DATA", "ARBITRARY": "ARB"}
+
+
+@dataclass
+class Channel:
+    func: str = "SIN"
+    freq: float = 1000.0
+    ampl: float = 0.1  # Vpp as programmed for the load setting
+    offset: float = 0.0
+    output: bool = False
+    load: float = 50.0
+    lim_on: bool = False
+    lim_high: float = 5.0
+    lim_low: float = -5.0
+    burst: bool = False
+    ncycles: int = 1
+    trig_source: str = "IMM"
+    arb_name: str | None = None
+    srate: float = 40e3
+    triggered_at: float | None = None
+    changed_at: float = 0.0
+    arbs: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def factor(self) -> float:
+        """Real open-circuit volts per programmed volt (2 at the 50 Ω setting)."""
+        return 1.0 if self.load >= 1e37 else (self.load + 50.0) / self.load
+
+
+class GeneratorSimulator:
+    """Serve SCPI on 127.0.0.1; ``address`` is the VISA resource string for pyvisa-py."""
+
+    def __init__(self, clock: Callable[[], float] | None = None, idn: str = "Agilent Technologies,33522B,SIM0001,4.00",
+                 faults: Faults | None = None):
+        self.clock = clock or time.monotonic
+        self.idn = idn
+        self.faults = faults or Faults()
+        self.ch = {1: Channel(), 2: Channel()}
+        self.errors: list[str] = []
+        self.log: list[str] = []
+        self._lock = threading.Lock()
+        self._visa_error_done = False
+        self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._srv.bind(("127.0.0.1", 0))
+        self._srv.listen(4)
+        self.port = self._srv.getsockname()[1]
+        self.address = f"TCPIP0::127.0.0.1::{self.port}::SOCKET"
+        self._stop = threading.Event()
+        self._conns: list[socket.socket] = []
+        self._thread = threading.Thread(target=self._accept, name="scpi-sim", daemon=True)
+        self._thread.start()
+
+    # ---- physics: what the amplifier input sees ----
+    def output_voltage(self, t: float, channel: int = 1) -> float:
+        """The real voltage at the output connector into a high-impedance load at time t."""
+        with self._lock:
+            c = self.ch[channel]
+            return self._level(c, t) * c.factor if c.output else 0.0
+
+    def _level(self, c: Channel, t: float) -> float:
+        if c.func == "DC":
+            return c.offset
+        if c.func == "SIN":
+            def sine(tau: float) -> float:
+                return c.offset + 0.5 * c.ampl * math.sin(2 * math.pi * c.freq * tau)
+            if not c.burst:
+                return sine(t - c.changed_at)
+            if c.triggered_at is None or t < c.triggered_at:
+                return sine(0.0)
+            tau = t - c.triggered_at
+            return sine(tau) if tau < c.ncycles / c.freq else sine(0.0)
+        if c.func == "ARB" and c.arb_name in c.arbs:
+            wave = c.arbs[c.arb_name]
+            scale = lambda x: c.offset + 0.5 * c.ampl * x  # noqa: E731
+            if c.burst:
+                if c.triggered_at is None or t < c.triggered_at:
+                    return scale(wave[0])
+                k = int((t - c.triggered_at) * c.srate)
+                return scale(wave[k]) if k < wave.size * c.ncycles else scale(wave[0])
+            k = int((t - c.changed_at) * c.srate) % wave.size
+            return scale(wave[k])
+        return c.offset
+
+    # ---- server ----
+    def close(self) -> None:
+        self._stop.set()
+        for s in self._conns + [self._srv]:
+            try:
+                s.close()
+            except OSError:
+                pass
+        self._thread.join(timeout=2)
+
+    def __enter__(self) -> "GeneratorSimulator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _accept(self) -> None:
+        self._srv.settimeout(0.1)
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._srv.accept()
+            except (socket.timeout, OSError):
+                continue
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._conns.append(conn)
+            threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
+
+    def _serve(self, conn: socket.socket) -> None:
+        buf = b""
+        conn.settimeout(0.1)
+        while not self._stop.is_set():
+            if self.faults.generator_disconnect_at is not None and self.clock() >= self.faults.generator_disconnect_at:
+                conn.close()
+                return
+            try:
+                data = conn.recv(65536)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            if not data:
+                return
+            if hasattr(socket, "TCP_QUICKACK"):  # ack at once, or the client's Nagle waits 40 ms
+                try:
+                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_QUICKACK, 1)
+                except OSError:
+                    pass
+            buf += data
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                for reply in self.handle(line.decode("ascii", "replace").strip()):
+                    try:
+                        conn.sendall(reply.encode() + b"\n")
+                    except OSError:
+                        return
+
+    # ---- SCPI ----
+    def handle(self, line: str) -> list[str]:
+        """Execute one line (commands separated by ';'); return the replies to its queries."""
+        out = []
+        if self.faults.visa_error_at is not None and not self._visa_error_done and self.clock() >= self.faults.visa_error_at:
+            self._visa_error_done = True
+            self.errors.append('-350,"Queue overflow"')
+        for cmd in filter(None, (c.strip() for c in line.split(";"))):
+            with self._lock:
+                self.log.append(cmd)
+                try:
+                    r = self._execute(cmd)
+                except (ValueError, IndexError, KeyError):
+                    self.errors.append(f'-100,"Command error; {cmd[:40]}"')
+                    r = None
+            if r is not None:
+                out.append(r)
+        return out
+
+    @staticmethod
+    def _normalise(header: str) -> tuple[str, int]:
+        """Long forms to short, channel digits out: 'SOURce2:VOLTage:OFFSet' -> ('SOUR:VOLT:OFFS', 2)."""
+        channel = 1
+        nodes = []
+        for node in header.lstrip(":").upper().split(":"):
+            base = node.rstrip("0123456789")
+            if base != node and base in ("SOUR", "SOURCE", "OUTP", "OUTPUT", "TRIG", "TRIGGER"):
+                channel = int(node[len(base):])
+            nodes.append(LONG.get(base, base))
+        return ":".join(nodes), channel
+
+    def _execute(self, cmd: str) -> str | None:
+        header, _, arg = cmd.partition(" ")
+        query = header.endswith("?")
+        path, n = self._normalise(header.rstrip("?"))
+        if path.startswith("SOUR:"):
+            path = path[5:]
+        c = self.ch[n]
+        now = self.clock()
+        arg = arg.strip()
+        if path == "*IDN":
+            return self.idn
+        if path == "*OPC":
+            return "1"
+        if path == "*RST":
+            self.ch = {1: Channel(changed_at=now), 2: Channel(changed_at=now)}
+            return None
+        if path == "*CLS":
+            self.errors.clear()
+            return None
+        if path == "SYST:ERR":
+            return self.errors.pop(0) if self.errors else '+0,"No error"'
+        if path == "*TRG":
+            for ch in self.ch.values():
+                if ch.burst and ch.trig_source == "BUS":
+                    ch.triggered_at = now
+            return None
+        if path == "OUTP":
+            if query:
+                return "1" if c.output else "0"
+            c.output = arg.upper() in ("ON", "1")
+            return None
+        if path == "OUTP:LOAD":
+            if query:
+                return f"{c.load:+.1E}" if c.load >= 1e37 else f"{c.load:+.6E}"
+            if c.lim_on:
+                self.errors.append('-221,"Settings conflict; cannot change load with limits on"')
+                return None
+            c.load = INF_LOAD if arg.upper().startswith("INF") else float(arg)
+            return None
+        if path == "VOLT:LIM:STAT":
+            if query:
+                return "1" if c.lim_on else "0"
+            c.lim_on = arg.upper() in ("ON", "1")
+            return None
+        if path in ("VOLT:LIM:HIGH", "VOLT:LIM:LOW"):
+            attr = "lim_high" if path.endswith("HIGH") else "lim_low"
+            if query:
+                return f"{getattr(c, attr):+.6E}"
+            setattr(c, attr, float(arg))
+            return None
+        if path == "FUNC":
+            if query:
+                return c.func
+            c.func = {"SINUSOID": "SIN", "SIN": "SIN", "DC": "DC", "ARB": "ARB"}.get(arg.upper(), arg.upper())
+            c.changed_at = now
+            return None
+        if path == "FREQ":
+            if query:
+                return f"{c.freq:+.9E}"
+            c.freq = float(arg)
+            return None
+        if path == "VOLT":
+            if query:
+                return f"{c.ampl:+.6E}"
+            self._set_levels(c, float(arg), c.offset)
+            return None
+        if path == "VOLT:OFFS":
+            if query:
+                return f"{c.offset:+.6E}"
+            self._set_levels(c, c.ampl, float(arg))
+            return None
+        if path in ("VOLT:HIGH", "VOLT:LOW"):
+            hi, lo = c.offset + c.ampl / 2, c.offset - c.ampl / 2
+            if query:
+                return f"{(hi if path.endswith('HIGH') else lo):+.6E}"
+            hi, lo = (float(arg), lo) if path.endswith("HIGH") else (hi, float(arg))
+            self._set_levels(c, hi - lo, (hi + lo) / 2)
+            return None
+        if path == "VOLT:UNIT":
+            return "VPP" if query else None
+        if path.startswith("APPL:"):
+            kind = path[5:]
+            vals = [v.strip() for v in arg.split(",")] if arg else []
+            c.func = {"SIN": "SIN", "DC": "DC"}[kind]
+            c.burst, c.changed_at = False, now
+            if kind == "SIN":
+                c.freq = float(vals[0])
+                self._set_levels(c, float(vals[1]), float(vals[2]) if len(vals) > 2 else 0.0)
+            else:
+                self._set_levels(c, c.ampl, float(vals[2]) if len(vals) > 2 else 0.0)
+            c.trig_source = "IMM"
+            return None
+        if path == "BURS:STAT":
+            c.burst = arg.upper() in ("ON", "1")
+            c.triggered_at = None
+            return None
+        if path == "BURS:MODE":
+            return None
+        if path == "BURS:NCYC":
+            c.ncycles = int(float(arg))
+            return None
+        if path == "TRIG:SOUR":
+            c.trig_source = arg.upper()[:3]
+            return None
+        if path == "DATA:VOL:CLE":
+            c.arbs.clear()
+            return None
+        if path == "DATA:ARB":
+            name, *vals = [v.strip() for v in arg.split(",")]
+            wave = np.array([float(v) for v in vals])
+            if not 8 <= wave.size <= 65536 or np.any(np.abs(wave) > 1.0):
+                self.errors.append('-222,"Data out of range"')
+                return None
+            c.arbs[name.upper()] = wave
+            return None
+        if path == "FUNC:ARB":
+            if arg.upper() not in c.arbs:
+                self.errors.append('-224,"Illegal parameter value; no such arb"')
+                return None
+            c.arb_name = arg.upper()
+            return None
+        if path == "FUNC:ARB:SRAT":
+            c.srate = float(arg)
+            return None
+        if path == "FUNC:ARB:FILT":
+            return None
+        self.errors.append(f'-113,"Undefined header; {cmd[:40]}"')
+        return None
+
+    def _set_levels(self, c: Channel, ampl: float, offset: float) -> None:
+        """Set amplitude and offset, clipped to the limits when they are on (queues an error)."""
+        if c.func == "DC":  # only the offset reaches the output
+            if c.lim_on and not c.lim_low - 1e-12 <= offset <= c.lim_high + 1e-12:
+                self.errors.append('-221,"Settings conflict; level clipped to limits"')
+                offset = min(max(offset, c.lim_low), c.lim_high)
+            c.ampl, c.offset = ampl, offset
+            return
+        hi, lo = offset + ampl / 2, offset - ampl / 2
+        if c.lim_on and (hi > c.lim_high + 1e-12 or lo < c.lim_low - 1e-12):
+            self.errors.append('-221,"Settings conflict; level clipped to limits"')
+            hi, lo = min(hi, c.lim_high), max(lo, c.lim_low)
+            lo = min(lo, hi)
+        c.ampl, c.offset = hi - lo, (hi + lo) / 2

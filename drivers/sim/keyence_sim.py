@@ -1,0 +1,171 @@
+"""An LK-G3000 controller simulator behind a pty: the unchanged driver talks to it over bytes.
+
+The pty is put in raw mode (a cooked pty turns CR into LF and echoes). A pty ignores the baud
+rate, so with ``baud`` set the simulator paces itself: it answers no sooner than the command and the
+reply would take on the wire (10 bits a byte). Values come from ``source()``: a displacement in
+metres, None for "no target" (XXXXXXXX), or +inf/-inf for over range.
+"""
+
+from __future__ import annotations
+
+import os
+import pty
+import random
+import select
+import threading
+import time
+import tty
+from typing import Callable
+
+from .faults import Faults
+
+Source = Callable[[], tuple[float | None, float | None]]
+
+
+def format_value(value: float | None, unit: float = 1e-3, decimals: int = 4, full_scale: float | None = None) -> str:
+    """The controller's fixed-width field: sign + 7 characters with one decimal point."""
+    if value is None:
+        return "XXXXXXXX"
+    x = value / unit
+    width_int = 7 - 1 - decimals
+    limit = 10**width_int - 10**-decimals
+    if full_scale is not None:
+        limit = min(limit, full_scale / unit)
+    if x != x:
+        return "XXXXXXXX"
+    if x > limit:
+        return "+FFFFFFF"
+    if x < -limit:
+        return "-FFFFFFF"
+    return f"{'+' if x >= 0 else '-'}{abs(x):0{7}.{decimals}f}"
+
+
+class KeyenceSimulator:
+    """Serve LK-G commands on a pty until closed. ``port`` is the slave device's path."""
+
+    def __init__(self, source: Source, *, baud: int | None = None, decimals: int = 4, unit: float = 1e-3,
+                 full_scale: float = 0.04, faults: Faults | None = None, clock: Callable[[], float] | None = None,
+                 latency: float = 0.0, seed: int = 0):
+        self.source = source
+        self.baud = baud
+        self.decimals, self.unit, self.full_scale = decimals, unit, full_scale
+        self.faults = faults or Faults()
+        self.clock = clock or time.monotonic
+        self.latency = latency
+        self.rng = random.Random(seed)
+        self.mode = "measure"
+        self.commands_served = 0
+        self._master, slave = pty.openpty()
+        tty.setraw(self._master)
+        tty.setraw(slave)
+        self.port = os.ttyname(slave)
+        self._slave = slave  # kept open so the device persists while no client is attached
+        self._stop = threading.Event()
+        self._closed = False
+        self._thread = threading.Thread(target=self._serve, name="lkg-sim", daemon=True)
+        self._thread.start()
+
+    # ---- lifecycle ----
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self._close_fds()
+
+    def _close_fds(self) -> None:
+        if not self._closed:
+            self._closed = True
+            for fd in (self._master, self._slave):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+    def __enter__(self) -> "KeyenceSimulator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---- serving ----
+    def _serve(self) -> None:
+        buf = bytearray()
+        while not self._stop.is_set():
+            if self.faults.laser_disconnect_at is not None and self.clock() >= self.faults.laser_disconnect_at:
+                self._close_fds()  # the client's next read or write fails: the device is gone
+                return
+            r, _, _ = select.select([self._master], [], [], 0.02)
+            if not r:
+                continue
+            try:
+                data = os.read(self._master, 4096)
+            except OSError:
+                return
+            buf += data
+            while (i := buf.find(b"\r")) >= 0:
+                cmd = bytes(buf[:i]).decode("ascii", "replace").strip()
+                del buf[: i + 1]
+                t_in = time.monotonic()
+                reply = self._handle(cmd)
+                if reply is None:
+                    continue
+                self._send(reply, len(cmd) + 1, t_in)
+
+    def _send(self, reply: bytes, cmd_len: int, t_in: float) -> None:
+        f = self.faults
+        if f.serial_garble_rate and self.rng.random() < f.serial_garble_rate and len(reply) > 2:
+            k = self.rng.randrange(len(reply) - 1)
+            reply = reply[:k] + bytes([self.rng.choice(b"#?~\x07")]) + reply[k + 1:]
+        if f.serial_drop_rate and self.rng.random() < f.serial_drop_rate:
+            reply = reply[:-1]  # the terminator is lost: the client times out and resyncs
+        if self.baud:
+            target = t_in + (cmd_len + len(reply)) * 10.0 / self.baud + self.latency
+            delay = target - time.monotonic()
+            if delay > 3e-4:
+                time.sleep(delay - 2e-4)  # sleep() overshoots by ~0.1 ms: spin for the rest
+            while time.monotonic() < target:
+                pass
+        try:
+            os.write(self._master, reply)
+        except OSError:
+            pass
+
+    def _handle(self, cmd: str) -> bytes | None:
+        self.commands_served += 1
+        if self.faults.serial_timeout_rate and self.rng.random() < self.faults.serial_timeout_rate:
+            return None
+        parts = cmd.upper().split(",")
+        head = parts[0]
+        if head in ("M0", "M1", "M2"):
+            if self.mode != "measure":
+                return f"ER,{head},01\r".encode()
+            if len(parts) != 1:
+                return f"ER,{head},21\r".encode()
+            v1, v2 = self._values()
+            vals = {"M0": [v1, v2], "M1": [v1], "M2": [v2]}[head]
+            return (",".join([head] + vals) + "\r").encode()
+        if head == "Q0":
+            self.mode = "setting"
+            return b"Q0\r"
+        if head == "R0":
+            self.mode = "measure"
+            return b"R0\r"
+        if head == "VR":
+            if len(parts) != 2 or parts[1] not in ("0", "1", "2"):
+                return b"ER,VR,22\r"
+            return b"VR\r"
+        return f"ER,{head or '?'},00\r".encode()
+
+    def _values(self) -> list[str]:
+        t = self.clock()
+        f = self.faults
+        if Faults.active(f.laser_invalid, t):
+            return ["XXXXXXXX", "XXXXXXXX"]
+        if Faults.active(f.laser_over_range, t):
+            return ["+FFFFFFF", "+FFFFFFF"]
+        out = []
+        for v in self.source():
+            if v is not None and v in (float("inf"), float("-inf")):
+                out.append("+FFFFFFF" if v > 0 else "-FFFFFFF")
+            else:
+                out.append(format_value(v, self.unit, self.decimals, self.full_scale))
+        return out

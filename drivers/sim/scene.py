@@ -1,0 +1,83 @@
+"""What the simulated actuator does and what the laser sees: the bending scene and the crawler scene.
+
+Bending scene: the model's equilibrium angle (analysis.curve) tabulated against V² (θ ∝ V² at low
+voltage, so the table is nearly linear there), followed with a first-order lag; a constant-curvature
+arc whose inactive side keeps its length; the laser reading computed by intersecting the beam with
+the arc's surface in closed form, forward, independently of the analysis' inversion. Left out:
+gravity, viscoelastic creep beyond the single lag, the end caps' faces (a beam past the tip reads
+as "no target"), non-uniform curvature.
+
+Crawler scene: a stride per drive cycle interpolated through the paper's speeds (15, 22.5,
+26.3 mm/s at 10, 15, 20 Hz for 0-6 kV), scaled by the square of the amplitude (the bending is ∝ V²
+at low voltage), clamped outside 10-20 Hz. Left out: the mechanics of friction and buckling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from analysis.actuator import Actuator
+from analysis.curve import analyse
+
+CRAWLER_CALIBRATION = ((10.0, 15e-3), (15.0, 22.5e-3), (20.0, 26.3e-3))  # (Hz, m/s) at 0-6 kV
+CRAWLER_REFERENCE_VPP = 6e3
+
+
+class BendingScene:
+    """Equilibrium angle against voltage, and the laser's view of the bent actuator."""
+
+    def __init__(self, a: Actuator, points: int = 4001):
+        self.actuator = a
+        res = analyse(a)
+        self.failure = res.failure
+        self.failure_mode = res.failure_mode
+        self.length = res.length  # La: the inactive side's length, kept while bending
+        self.lambda_1i = res.lambda_1i
+        v_top = max(res.failure.voltage, 1.0)
+        self._u = np.linspace(0.0, v_top**2, points)
+        table = analyse(a, np.sqrt(self._u[:-1]))
+        self._theta = np.append(table.angle, res.failure.angle)
+
+    def equilibrium_angle(self, volts: float) -> float:
+        """The model's angle (rad) at |V|, held at the failure angle beyond failure."""
+        return float(np.interp(volts * volts, self._u, self._theta))
+
+    def surface_height(self, theta: float, x: float, surface: str) -> float | None:
+        """Where the beam at distance x from the clamp meets the surface, as the displacement of
+        that surface point from its rest position (m, positive in the bending direction); None if
+        the beam misses the actuator (past the tip)."""
+        r, La = self.actuator.spring_outer_radius, self.length
+        if x < 0:
+            return None
+        if abs(theta) < 1e-12:
+            return 0.0 if x <= La else None
+        R_in = La / theta  # the inactive (concave) side keeps its length La
+        R = R_in + r  # axis radius
+        rho = R_in if surface == "inactive" else R + r
+        if x > rho:
+            return None
+        phi = math.asin(x / rho)
+        if phi > theta:  # the arc ends before reaching the beam
+            return None
+        y = -R + math.sqrt(rho * rho - x * x)  # surface point in the clamp frame (bending toward -y)
+        y_rest = -r if surface == "inactive" else r
+        return y_rest - y
+
+
+class CrawlerScene:
+    """Position of the inchworm crawler under a sinusoidal drive."""
+
+    def __init__(self) -> None:
+        f, v = zip(*CRAWLER_CALIBRATION)
+        self._f = np.array(f)
+        self._stride = np.array(v) / self._f
+
+    def stride(self, freq: float, vpp: float) -> float:
+        """Forward travel per drive cycle (m)."""
+        s = float(np.interp(freq, self._f, self._stride))
+        return s * (vpp / CRAWLER_REFERENCE_VPP) ** 2
+
+    def speed(self, freq: float, vpp: float) -> float:
+        return self.stride(freq, vpp) * freq

@@ -1,0 +1,40 @@
+"""Opening VISA resources for the drivers: pyvisa with the pure-Python pyvisa-py backend by default."""
+
+from __future__ import annotations
+
+import socket
+
+from .errors import InstrumentLost
+
+
+def open_resource(address: str, backend: str = "@py", timeout_ms: int = 2000):
+    """Open a VISA resource with newline termination; raw SCPI sockets get TCP_NODELAY.
+
+    Without TCP_NODELAY a write followed by a query waits for the peer's delayed ACK (~40 ms) on
+    each exchange; pyvisa-py exposes no attribute for it, so it is set on its socket directly.
+    """
+    import pyvisa
+
+    try:
+        rm = pyvisa.ResourceManager(backend)
+        res = rm.open_resource(address, read_termination="\n", write_termination="\n", timeout=timeout_ms)
+    except (pyvisa.errors.VisaIOError, OSError, ValueError) as exc:
+        raise InstrumentLost(f"cannot open VISA resource {address!r}: {exc}") from exc
+    if address.upper().endswith("::SOCKET"):
+        try:
+            sess = rm.visalib.sessions[res.session]
+            sock = getattr(sess, "interface", None)
+            if isinstance(sock, socket.socket):
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        except (AttributeError, KeyError, OSError):
+            pass
+    return res
+
+
+def list_resources(backend: str = "@py") -> list[str]:
+    import pyvisa
+
+    try:
+        return list(pyvisa.ResourceManager(backend).list_resources())
+    except Exception as exc:  # noqa: BLE001 - discovery must not crash the listing
+        return [f"(VISA discovery failed: {exc})"]

@@ -1,0 +1,193 @@
+"""Function generator driver: byte-level, then against the SCPI simulator through pyvisa-py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers.errors import DeviceError, GarbledReply, InstrumentError, SafetyError
+from drivers.function_generator import DIALECTS, FunctionGenerator, detect_dialect
+from drivers.sim.faults import Faults
+from drivers.sim.generator_sim import GeneratorSimulator
+from drivers.visa import open_resource
+from tests.fakes.transports import ScriptedResource
+
+IDN = "Agilent Technologies,33522B,MY123,4.00"
+
+
+def scripted(load="+9.9E+37", errors=('+0,"No error"',)):
+    errs = list(errors)
+    return ScriptedResource({"*IDN?": IDN, "OUTP1:LOAD?": load, "*OPC?": "1",
+                             "SYST:ERR?": lambda: errs.pop(0) if len(errs) > 1 else errs[0]})
+
+
+def test_prepare_sequence_is_load_before_limits_before_levels():
+    res = scripted()
+    g = FunctionGenerator(res)
+    g.prepare(0.0, 6.0)
+    w = res.written
+    assert w.index("OUTP1 OFF") < w.index("SOUR1:VOLT:LIM:STAT OFF") < w.index("OUTP1:LOAD INF") \
+        < w.index("OUTP1:LOAD?") < w.index("SOUR1:VOLT:LIM:HIGH 6") < w.index("SOUR1:VOLT:LIM:STAT ON")
+    assert "SYST:ERR?" in w
+
+
+def test_load_left_at_50_ohm_refuses_to_arm_and_sends_no_level():
+    res = scripted(load="+5.000000E+01")
+    g = FunctionGenerator(res)
+    with pytest.raises(SafetyError, match="not high impedance"):
+        g.prepare(0.0, 6.0)
+    assert not any("APPL" in c or "VOLT:LIM:STAT ON" in c for c in res.written)
+    with pytest.raises(SafetyError, match="prepare"):
+        g.set_dc(1.0)
+    with pytest.raises(SafetyError, match="prepare"):
+        g.output(True)
+
+
+def test_levels_beyond_the_source_range_are_refused_before_sending():
+    res = scripted()
+    g = FunctionGenerator(res)
+    g.prepare(0.0, 6.0)
+    n = len(res.written)
+    for bad in (6.01, -0.5, float("nan"), float("inf")):
+        with pytest.raises(SafetyError):
+            g.set_dc(bad)
+    with pytest.raises(SafetyError):
+        g.sine(10.0, 0.0, 7.0)
+    assert len(res.written) == n
+
+
+def test_error_queue_is_drained_and_reported():
+    res = scripted(errors=('-221,"Settings conflict"', '+0,"No error"'))
+    g = FunctionGenerator(res)
+    with pytest.raises(DeviceError, match="Settings conflict"):
+        g.prepare(0.0, 6.0)
+
+
+def test_garbled_number_and_unknown_model():
+    with pytest.raises(GarbledReply):
+        FunctionGenerator(scripted(load="oops")).prepare(0, 6)
+    with pytest.raises(InstrumentError, match="no known SCPI dialect"):
+        FunctionGenerator(ScriptedResource({"*IDN?": "ACME,FG9000,1,1"}))
+    assert detect_dialect("Agilent Technologies,33220A,x,y") is DIALECTS["33210"]
+    assert detect_dialect("Rigol Technologies,DG1022Z,x,y") is DIALECTS["DG1000Z"]
+
+
+def test_33210_dialect_has_no_channel_suffix_and_no_limits():
+    res = ScriptedResource({"*IDN?": "Agilent Technologies,33210A,x,1", "OUTP:LOAD?": "9.9E+37", "*OPC?": "1",
+                            "SYST:ERR?": '+0,"No error"'})
+    g = FunctionGenerator(res)
+    g.prepare(0, 5)
+    assert "OUTP:LOAD INF" in res.written and not any("LIM" in c for c in res.written)
+    with pytest.raises(InstrumentError, match="not supported"):
+        g.upload_arb("X", np.zeros(16), 100)
+
+
+# ---------- against the simulator ----------
+
+@pytest.fixture
+def sim_gen():
+    sim = GeneratorSimulator(clock=lambda: 0.0)
+    g = FunctionGenerator(open_resource(sim.address))
+    yield sim, g
+    sim.close()
+
+
+def test_simulator_doubles_at_50_ohm_and_prepare_fixes_it(sim_gen):
+    sim, g = sim_gen
+    # what a naive script does: a level at the 50 Ω default, into the Trek's high-impedance input
+    g.write("SOUR1:APPL:DC DEF,DEF,3")
+    g.write("OUTP1 ON")
+    g.sync()
+    assert sim.output_voltage(0.0) == pytest.approx(6.0)  # 6 kV at the amplifier instead of 3 kV
+    g.safe_state()
+    g.prepare(0.0, 6.0)
+    assert sim.ch[1].load >= 1e37 and sim.ch[1].lim_on and not sim.ch[1].output
+    g.set_dc(3.0)
+    g.output(True)
+    assert sim.output_voltage(0.0) == pytest.approx(3.0)
+
+
+def test_a_generator_that_ignores_the_load_command_is_caught_before_any_level(sim_gen, monkeypatch):
+    sim, g = sim_gen
+    real = sim._execute
+
+    def stuck_at_50(cmd):  # a unit whose load setting does not take (wrong dialect, front-panel lock)
+        return None if cmd.upper().startswith("OUTP1:LOAD ") else real(cmd)
+
+    monkeypatch.setattr(sim, "_execute", stuck_at_50)
+    with pytest.raises(SafetyError, match="not high impedance"):
+        g.prepare(0.0, 6.0)
+    assert sim.ch[1].load == 50.0 and not sim.ch[1].output and sim.output_voltage(0.0) == 0.0
+    with pytest.raises(SafetyError):
+        g.output(True)
+
+
+def test_simulator_limits_clip_and_the_driver_sees_the_conflict(sim_gen):
+    sim, g = sim_gen
+    g.prepare(0.0, 6.0)
+    g.write("SOUR1:APPL:DC DEF,DEF,8")  # bypassing the driver's own check
+    with pytest.raises(DeviceError, match="Settings conflict"):
+        g.check_errors("test")
+    assert sim.ch[1].offset == pytest.approx(6.0)
+    g.write("OUTP1:LOAD 50")  # not while limits are on
+    with pytest.raises(DeviceError, match="Settings conflict"):
+        g.check_errors("test")
+    assert sim.ch[1].load >= 1e37
+
+
+def test_arbitrary_staircase_plays_once_and_rests_at_zero():
+    t = {"now": 0.0}
+    sim = GeneratorSimulator(clock=lambda: t["now"])
+    try:
+        g = FunctionGenerator(open_resource(sim.address))
+        g.prepare(0.0, 6.0)
+        stairs = np.concatenate([[0.0], np.repeat([1.0, 2.0, 3.0], 10), [0.0]])
+        with pytest.raises(SafetyError, match="start and end at 0 V"):
+            g.upload_arb("BAD", stairs[:-1], 10.0)
+        g.upload_arb("STAIRS", stairs, 10.0)
+        g.output(True)
+        assert sim.output_voltage(0.5) == pytest.approx(0.0)  # armed, not yet triggered
+        t["now"] = 1.0
+        g.trigger()
+        levels = [sim.output_voltage(1.0 + k / 10 + 0.05) for k in range(32)]
+        assert max(levels) == pytest.approx(3.0) and levels[5] == pytest.approx(1.0)
+        # the host goes silent: the waveform still ends at 0 V and the output rests there
+        assert sim.output_voltage(10.0) == pytest.approx(0.0) and sim.output_voltage(1e6) == 0.0
+    finally:
+        sim.close()
+
+
+def test_sine_and_burst_rest_level(sim_gen):
+    sim, g = sim_gen
+    g.prepare(0.0, 6.0)
+    g.sine(20.0, 0.0, 6.0)
+    g.output(True)
+    v = [sim.output_voltage(k / 400) for k in range(40)]
+    assert max(v) == pytest.approx(6.0, abs=1e-6) and min(v) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_safe_state_works_after_the_link_is_gone():
+    sim = GeneratorSimulator(clock=lambda: 0.0)
+    g = FunctionGenerator(open_resource(sim.address, timeout_ms=300))
+    g.prepare(0.0, 6.0)
+    g.set_dc(2.0)
+    g.output(True)
+    g.safe_state()
+    assert sim.output_voltage(0.0) == 0.0 and not sim.ch[1].output
+    sim.close()
+    failed = g.safe_state()  # never raises: it reports what it could not do
+    assert failed and all(isinstance(f, str) for f in failed)
+
+
+def test_injected_visa_error_is_reported():
+    t = {"now": 0.0}
+    sim = GeneratorSimulator(clock=lambda: t["now"], faults=Faults(visa_error_at=1.0))
+    try:
+        g = FunctionGenerator(open_resource(sim.address))
+        g.prepare(0.0, 6.0)
+        t["now"] = 2.0
+        g.set_dc(1.0)
+        with pytest.raises(DeviceError, match="Queue overflow"):
+            g.check_errors("step")
+    finally:
+        sim.close()

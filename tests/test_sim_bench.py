@@ -1,0 +1,138 @@
+"""The simulated bench: the actuator follows the model, faults show as a rig would show them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.curve import analyse
+from drivers.clock import VirtualClock
+from drivers.errors import SafetyError
+from drivers.function_generator import FunctionGenerator
+from drivers.keyence_lkg import KeyenceLKG, ReadingState
+from drivers.serial_ports import open_port
+from drivers.sim.bench import SimSettings, SimulatedBench, SimulatedDaq
+from drivers.sim.faults import Faults
+from drivers.visa import open_resource
+from tests.model_cases import CONSISTENT
+
+
+@pytest.fixture
+def rig(request):
+    kw = getattr(request, "param", {})
+    clock = VirtualClock()
+    bench = SimulatedBench(SimSettings(actuator=CONSISTENT, **kw), clock)
+    gen = FunctionGenerator(open_resource(bench.generator_address))
+    gen.prepare(0.0, 6.0)
+    laser = KeyenceLKG(open_port(bench.laser_port, 115200))
+    yield bench, gen, laser, clock
+    bench.close()
+
+
+def test_actuator_follows_the_model(rig):
+    bench, gen, laser, clock = rig
+    gen.output(True)
+    for kv in (1.0, 2.5, 4.0, 5.0):
+        gen.set_dc(kv)
+        clock.sleep(0.5)  # 25 lag times
+        bench.advance()
+        model = analyse(CONSISTENT, [kv * 1e3]).angle[0]
+        assert bench.theta == pytest.approx(model, rel=1e-6)
+        assert bench.output == pytest.approx(kv * 1e3)
+        vm, _ = bench.monitors()
+        assert vm * 1e3 == pytest.approx(kv * 1e3, abs=1.0)
+
+
+def test_lag_is_first_order(rig):
+    bench, gen, laser, clock = rig
+    gen.output(True)
+    gen.set_dc(4.0)
+    clock.sleep(bench.s.lag_time)
+    bench.advance()
+    final = analyse(CONSISTENT, [4e3]).angle[0]
+    assert bench.theta / final == pytest.approx(1 - np.exp(-1), rel=2e-2)
+
+
+@pytest.mark.parametrize("rig", [{"faults": Faults(breakdown_voltage=3000.0)}], indirect=True)
+def test_breakdown_is_a_current_spike_and_a_voltage_collapse(rig):
+    bench, gen, laser, clock = rig
+    gen.output(True)
+    gen.set_dc(2.9)
+    clock.sleep(0.1)
+    assert bench.monitors()[0] * 1e3 == pytest.approx(2900, abs=2)
+    gen.set_dc(3.1)
+    clock.sleep(0.01)
+    bench.advance()
+    assert bench.broken and bench.peak_current > bench.s.amplifier.peak_current  # the spike
+    vm, im = bench.monitors()  # then a short: voltage collapsed, current at the amplifier's limit
+    assert vm == pytest.approx(0.0, abs=1e-3) and bench.output == 0.0
+    assert im * bench.s.amplifier.current_monitor == pytest.approx(bench.s.amplifier.dc_current, abs=1e-6)
+    gen.set_dc(0.0)
+    clock.sleep(0.01)
+    assert bench.monitors()[1] == pytest.approx(0.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("rig", [{"faults": Faults(overcurrent_at=1.0)}], indirect=True)
+def test_overcurrent_trips_the_output(rig):
+    bench, gen, laser, clock = rig
+    gen.output(True)
+    gen.set_dc(2.0)
+    clock.sleep(0.5)
+    bench.advance()
+    assert not bench.tripped and bench.output == pytest.approx(2000)
+    clock.sleep(1.0)
+    bench.advance()
+    assert bench.tripped and bench.output == 0.0 and not bench.broken
+
+
+def test_laser_sees_the_bending_and_loses_the_tip(rig):
+    bench, gen, laser, clock = rig
+    rest = laser.read().value
+    assert rest == pytest.approx(bench.s.laser_offset, abs=5e-6)
+    gen.output(True)
+    gen.set_dc(3.0)
+    clock.sleep(0.5)
+    d = laser.read().value - rest
+    assert d == pytest.approx(bench.bending.surface_height(bench.theta, bench.laser_distance, "active"), abs=5e-6)
+    assert d > 1e-3
+    bench.move_laser(bench.bending.length * 1.2)  # past the tip
+    assert laser.read().state is ReadingState.INVALID
+
+
+def test_crawler_speed_matches_the_paper():
+    clock = VirtualClock()
+    crawler = CONSISTENT.with_(breakdown_field=80e6, precompression=0.8)  # fails at 6.23 kV: survives 0-6 kV
+    with SimulatedBench(SimSettings(actuator=crawler, scene="crawler", breakdown_spread=0.0), clock) as bench:
+        gen = FunctionGenerator(open_resource(bench.generator_address))
+        gen.prepare(0.0, 6.0)
+        for f, speed in ((10.0, 15e-3), (15.0, 22.5e-3), (20.0, 26.3e-3)):
+            gen.sine(f, 0.0, 6.0)
+            gen.output(True)
+            bench.advance()
+            x0, t0 = bench.position, clock.now()
+            clock.sleep(2.0)
+            bench.advance()
+            assert (bench.position - x0) / (clock.now() - t0) == pytest.approx(speed, rel=1e-3)
+            gen.output(False)
+
+
+def test_simulated_daq_plays_ao_and_samples_monitors():
+    clock = VirtualClock()
+    with SimulatedBench(SimSettings(actuator=CONSISTENT), clock) as bench:
+        daq = SimulatedDaq(bench)
+        daq.configure("ao0", ["voltage_monitor", "current_monitor"], 1000.0, (0.0, 6.0))
+        with pytest.raises(SafetyError, match="end at 0 V"):
+            daq.write_ao(np.ones(10))
+        with pytest.raises(SafetyError, match="outside"):
+            daq.write_ao(np.array([0.0, 7.0, 0.0]))
+        wave = np.concatenate([np.linspace(0, 3, 1000), np.full(500, 3.0), [0.0]])
+        daq.write_ao(wave)
+        daq.start()
+        data = daq.read_ai(1501, timeout=10.0)
+        assert data.shape == (2, 1501)
+        assert data[0, 1400] * 1e3 == pytest.approx(3000, abs=2)
+        assert data[0, -1] == pytest.approx(0.0, abs=1e-3)  # the waveform ended at 0 V
+        daq.safe_state()
+        clock.sleep(0.1)
+        bench.advance()
+        assert bench.output == 0.0

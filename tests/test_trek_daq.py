@@ -1,0 +1,54 @@
+"""The Trek virtual instrument's limits, and the DAQ seam with and without NI-DAQmx."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from analysis.electrical import capacitance
+from drivers.daq import NidaqmxBackend, nidaqmx_available
+from drivers.errors import InstrumentLost, SafetyError
+from drivers.trek import TrekAmplifier, TrekSpec
+from tests.model_cases import CONSISTENT
+
+
+def test_setpoints_map_to_source_volts_and_the_limit_holds():
+    amp = TrekAmplifier(TrekSpec(), limit_voltage=6000.0)
+    assert amp.source_volts(6000.0) == pytest.approx(6.0)
+    assert amp.source_range == (0.0, 6.0)
+    for bad in (6000.1, -1.0, math.nan):
+        with pytest.raises(SafetyError):
+            amp.source_volts(bad)
+    with pytest.raises(SafetyError, match="limit_voltage"):
+        TrekAmplifier(TrekSpec(), limit_voltage=12e3)
+    inv = TrekAmplifier(TrekSpec(polarity=-1), limit_voltage=5000.0)
+    assert inv.source_volts(5000.0) == pytest.approx(-5.0) and inv.source_range == (-5.0, 0.0)
+
+
+def test_capacitive_current_limits_are_checked_before_arming():
+    amp = TrekAmplifier(TrekSpec(), limit_voltage=6000.0)
+    c = float(capacitance(CONSISTENT, 3.0))
+    assert 1e-10 < c < 1e-7
+    t = np.linspace(0, 1, 1001)
+    assert amp.check_waveform(t, 6000 * t, c) == []  # a 6 kV/s ramp is gentle
+    fast = np.linspace(0, 1e-4, 11)
+    v = np.linspace(0, 6000, 11)
+    names = [x.name for x in amp.check_waveform(fast, v, 1e-6)]
+    assert "peak current" in names  # 6 kV in 0.1 ms into 1 µF
+    sine_t = np.linspace(0, 1, 20001)
+    sine = 3000 * (1 - np.cos(2 * np.pi * 20 * sine_t))
+    assert "rms current" in [x.name for x in amp.check_waveform(sine_t, sine, 1e-6)]
+    assert "output voltage" in [x.name for x in amp.check_waveform(t, 7000 * t, c)]
+    assert str(amp.check_waveform(t, 7000 * t, c)[0]).startswith("output voltage: 7000 V exceeds")
+
+
+def test_daq_module_imports_without_nidaqmx_and_says_why():
+    ok, why = nidaqmx_available()
+    if "nidaqmx" not in sys.modules and not ok:
+        assert "not installed" in why or "driver not found" in why
+    if not ok:
+        with pytest.raises(InstrumentLost, match="DAQ 'Dev1'"):
+            NidaqmxBackend("Dev1")
