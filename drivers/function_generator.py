@@ -165,13 +165,15 @@ class FunctionGenerator:
         self.write(f"{s}APPL:SIN {freq:.9g},{v_high - v_low:.6g},{(v_high + v_low) / 2:.6g}")
         self.check_errors("sine")
 
-    def burst(self, ncycles: int) -> None:
-        """Arm a bus-triggered burst of ncycles of the present waveform; it rests at its start level."""
+    def burst(self, ncycles: int, phase_deg: float = 0.0) -> None:
+        """Arm a bus-triggered burst of ncycles of the present waveform; it rests at its start level
+        (phase -90° makes a sine start and rest at its low level)."""
         if not 1 <= int(ncycles) <= 100_000_000:
             raise SafetyError(f"generator: burst count {ncycles!r} out of range")
         s = self.dialect.src(self.channel)
         self.write(f"{s}BURS:MODE TRIG")
         self.write(f"{s}BURS:NCYC {int(ncycles)}")
+        self.write(f"{s}BURS:PHAS {phase_deg:.6g}")
         self.write(f"{self.dialect.colon}TRIG{self.channel if self.dialect.channels > 1 else ''}:SOUR BUS")
         self.write(f"{s}BURS:STAT ON")
         self.sync()

@@ -9,7 +9,7 @@ import argparse
 import sys
 
 from lab import __version__
-from lab.commands import model_cmd
+from lab.commands import inspect_cmd, instruments_cmd, model_cmd, run_cmd
 
 USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, KeyError)
 
@@ -24,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _command_modules():
-    return [model_cmd]
+    return [model_cmd, run_cmd, inspect_cmd, instruments_cmd]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,7 +27,7 @@ LONG = {"SOURCE": "SOUR", "OUTPUT": "OUTP", "FUNCTION": "FUNC", "FREQUENCY": "FR
         "OFFSET": "OFFS", "LIMIT": "LIM", "BURST": "BURS", "STATE": "STAT", "NCYCLES": "NCYC",
         "TRIGGER": "TRIG", "SYSTEM": "SYST", "ERROR": "ERR", "APPLY": "APPL", "VOLATILE": "VOL",
         "CLEAR": "CLE", "SRATE": "SRAT", "FILTER": "FILT", "HIGH": "HIGH", "LOW": "LOW", "MODE": "MODE",
-        "UNIT": "UNIT", "LOAD": "LOAD", "DATA": "DATA", "ARBITRARY": "ARB"}
+        "UNIT": "UNIT", "LOAD": "LOAD", "DATA": "DATA", "ARBITRARY": "ARB", "PHASE": "PHAS"}
 
 
 @dataclass
@@ -43,6 +43,7 @@ class Channel:
     lim_low: float = -5.0
     burst: bool = False
     ncycles: int = 1
+    phase: float = 0.0  # degrees, the burst's start phase
     trig_source: str = "IMM"
     arb_name: str | None = None
     srate: float = 40e3
@@ -91,8 +92,10 @@ class GeneratorSimulator:
         if c.func == "DC":
             return c.offset
         if c.func == "SIN":
+            ph = math.radians(c.phase) if c.burst else 0.0
+
             def sine(tau: float) -> float:
-                return c.offset + 0.5 * c.ampl * math.sin(2 * math.pi * c.freq * tau)
+                return c.offset + 0.5 * c.ampl * math.sin(2 * math.pi * c.freq * tau + ph)
             if not c.burst:
                 return sine(t - c.changed_at)
             if c.triggered_at is None or t < c.triggered_at:
@@ -295,6 +298,9 @@ class GeneratorSimulator:
             c.triggered_at = None
             return None
         if path == "BURS:MODE":
+            return None
+        if path == "BURS:PHAS":
+            c.phase = float(arg)
             return None
         if path == "BURS:NCYC":
             c.ncycles = int(float(arg))

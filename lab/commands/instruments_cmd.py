@@ -1,0 +1,31 @@
+"""`lab instruments`: VISA resources, serial ports, and whether NI-DAQmx is usable here."""
+
+from __future__ import annotations
+
+import argparse
+
+from serial.tools import list_ports
+
+from drivers.daq import nidaqmx_available
+from drivers.visa import list_resources
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("instruments", help="list VISA resources and serial ports")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    res = list_resources()
+    print("VISA resources (pyvisa-py):")
+    for r in res or ["(none found; TCPIP sockets are not discoverable: give their address in the bench file)"]:
+        print(f"  {r}")
+    print("serial ports:")
+    ports = list(list_ports.comports())
+    for p in ports or []:
+        print(f"  {p.device}  {p.description}")
+    if not ports:
+        print("  (none found)")
+    ok, why = nidaqmx_available()
+    print(f"NI-DAQmx: {'available: ' + why if ok else why}")
+    return 0

@@ -1,0 +1,106 @@
+"""`lab run`: a protocol on a bench (the simulated one by default), with a progress bar and a summary."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from analysis.actuator import TABLE1  # noqa: F401  (keeps the analysis package import cheap to check)
+from drivers.errors import SafetyError
+from protocols.load import ProtocolError, library_protocol, load_protocol
+from protocols.plan import plan_duration, plan_samples
+from protocols.validate import validate
+
+from ..config import load_bench
+from ..engine import run
+from ..recorder import Recorder, new_run_path
+from ..rig import Rig
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="run a protocol on a bench (default: the simulated bench)",
+                       description="Run a protocol. PROTOCOL is a file or the name of a shipped protocol "
+                                   "(bending_ramp_2_6kV, bending_ramp_continuous, crawler_0_6kV, gripper_holds).")
+    p.add_argument("protocol", help="protocol TOML file, or a shipped protocol's name")
+    p.add_argument("--bench", help="bench TOML file (default: the embedded simulated bench)")
+    p.add_argument("--out", default="runs", help="directory for the run file (default: ./runs)")
+    p.add_argument("--arm", action="store_true", help="energise real hardware without the typed confirmation")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=main)
+
+
+def _resolve(spec: str) -> Path:
+    p = Path(spec)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    return library_protocol(spec)
+
+
+class Progress:
+    def __init__(self, total: int, enabled: bool):
+        self.bar = tqdm(total=total, unit="sample", disable=not enabled, file=sys.stderr, dynamic_ncols=True)
+
+    def on_sample(self, s: dict) -> None:
+        self.bar.update(1)
+        self.bar.set_postfix_str(f"{s['voltage_command'] / 1e3:.3f} kV", refresh=False)
+
+    def on_event(self, t: float, message: str) -> None:
+        if message.startswith(("operator", "safe state")):
+            self.bar.write(f"[{t:8.2f} s] {message}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _hardware_operator(distance: float) -> None:
+    input(f"Move the laser spot to {distance * 1e3:.4g} mm from the clamp, then press Enter (Ctrl-C aborts) ")
+
+
+def _confirm_arm(cfg, args) -> bool:
+    if cfg.kind != "hardware" or args.arm:
+        return True
+    if not sys.stdin.isatty():
+        raise SafetyError("refusing to energise real hardware: give --arm, or run interactively to confirm")
+    answer = input(f"This will energise {cfg.name} up to {cfg.limit_voltage / 1e3:.4g} kV. Type ARM to go on: ")
+    if answer.strip() != "ARM":
+        raise SafetyError("not armed: the confirmation was not typed")
+    return True
+
+
+def main(args: argparse.Namespace) -> int:
+    ppath = _resolve(args.protocol)
+    protocol, ptext = load_protocol(ppath)
+    cfg = load_bench(args.bench)
+    plan, warnings = validate(protocol, cfg.limits, str(ppath))
+    for w in warnings:
+        print(f"note: {w}", file=sys.stderr)
+    armed = _confirm_arm(cfg, args)
+    path = new_run_path(args.out, protocol.name)
+    rig = Rig(cfg, operator=None if cfg.kind == "simulated" else _hardware_operator)
+    try:
+        meta = {"protocol": ptext, "protocol_name": protocol.name, "protocol_kind": protocol.kind,
+                "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": json.dumps(rig.identities)}
+        recorder = Recorder(path, meta, clock_kind=cfg.clock)
+        prog = Progress(plan_samples(plan), enabled=not args.quiet)
+        try:
+            result = run(protocol, plan, rig, recorder, armed=armed, subscribers=(prog,))
+        finally:
+            prog.close()
+    finally:
+        rig.close()
+    _summary(result, path, plan_duration(plan))
+    return 0 if result.status == "completed" else 1
+
+
+def _summary(result, path: Path, planned: float) -> None:
+    from ..report import run_summary_lines
+
+    for line in run_summary_lines(path):
+        print(line)
+    if result.status != "completed":
+        print(f"lab run: {result.status}: {result.reason}", file=sys.stderr)

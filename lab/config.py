@@ -1,0 +1,140 @@
+"""Bench files (TOML, SI): the rig's instruments, limits and actuator, with clear errors by key."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping, load_actuator
+from drivers.sim.faults import Faults
+from drivers.trek import TrekSpec
+from protocols.validate import BenchLimits
+
+BENCHES = Path(__file__).parent / "benches"
+DEFAULT_BENCH = BENCHES / "simulated.toml"
+
+
+class BenchError(ValueError):
+    """A malformed bench file."""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    name: str
+    kind: str  # "simulated" or "hardware"
+    clock: str  # "virtual" or "real" (simulated only)
+    amplifier: TrekSpec
+    limit_voltage: float
+    source: dict[str, Any]
+    laser: dict[str, Any]
+    monitors: dict[str, Any]
+    actuator: Actuator
+    sim: dict[str, Any] = field(default_factory=dict)
+    faults: Faults = field(default_factory=Faults)
+    text: str = ""
+    path: str = ""
+
+    @property
+    def limits(self) -> BenchLimits:
+        a = self.amplifier
+        lo, hi = 0.0, self.limit_voltage / a.gain
+        baud = self.laser.get("baud")
+        return BenchLimits(
+            limit_voltage=self.limit_voltage, gain=a.gain, source_range=(lo, hi) if a.polarity > 0 else (-hi, lo),
+            slew_rate=a.slew_rate, dc_current=a.dc_current, peak_current=a.peak_current, rms_current=a.rms_current,
+            source_load=str(self.source.get("load", "INF")), arb_supported=True,
+            laser_rate=(0.8 * baud / 150.0) if baud else None, laser_full_scale=self.laser.get("full_scale"),
+            actuator=self.actuator)
+
+
+def _num(t: dict, where: str, key: str, default=None, lo=None, hi=None, lo_open=False):
+    if key not in t:
+        if default is None:
+            raise BenchError(f"{where}.{key}: missing")
+        return default
+    v = t[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise BenchError(f"{where}.{key}: expected a finite number, got {v!r}")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise BenchError(f"{where}.{key}: must be {'>' if lo_open else '>='} {lo:g}, got {v!r}")
+    if hi is not None and v > hi:
+        raise BenchError(f"{where}.{key}: must be <= {hi:g}, got {v!r}")
+    return float(v)
+
+
+def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = None) -> BenchConfig:
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise BenchError(f"{source}: not valid TOML ({exc})") from None
+    for k in doc:
+        if k not in ("bench", "amplifier", "source", "laser", "monitors", "actuator", "sim"):
+            raise BenchError(f"{source}: [{k}]: unknown table")
+    b = doc.get("bench", {})
+    kind = b.get("kind")
+    if kind not in ("simulated", "hardware"):
+        raise BenchError(f"{source}: bench.kind must be \"simulated\" or \"hardware\", got {kind!r}")
+    clock = b.get("clock", "virtual")
+    if clock not in ("virtual", "real"):
+        raise BenchError(f"{source}: bench.clock must be \"virtual\" or \"real\", got {clock!r}")
+    if kind == "hardware" and clock != "virtual" and "clock" in b and clock != "real":
+        raise BenchError(f"{source}: a hardware bench runs on the real clock")
+    amp = doc.get("amplifier", {})
+    spec = TrekSpec(gain=_num(amp, "amplifier", "gain", 1000.0, lo=0, lo_open=True),
+                    polarity=int(_num(amp, "amplifier", "polarity", 1.0)),
+                    max_output=_num(amp, "amplifier", "max_output", 10e3, lo=0, lo_open=True),
+                    voltage_monitor=_num(amp, "amplifier", "voltage_monitor", 1000.0, lo=0, lo_open=True),
+                    current_monitor=_num(amp, "amplifier", "current_monitor", 4e-3, lo=0, lo_open=True))
+    if spec.polarity not in (1, -1):
+        raise BenchError(f"{source}: amplifier.polarity must be 1 or -1")
+    limit = _num(amp, "amplifier", "limit_voltage", lo=0, lo_open=True, hi=spec.max_output)
+    src = dict(doc.get("source", {}))
+    if src.get("kind", "generator") not in ("generator", "daq"):
+        raise BenchError(f"{source}: source.kind must be \"generator\" or \"daq\"")
+    src.setdefault("kind", "generator")
+    src.setdefault("channel", 1)
+    src.setdefault("load", "INF")
+    if kind == "hardware" and src["kind"] == "generator" and not isinstance(src.get("address"), str):
+        raise BenchError(f"{source}: source.address: the generator's VISA address is needed on a hardware bench")
+    laser = dict(doc.get("laser", {}))
+    if "baud" in laser:
+        laser["baud"] = int(_num(laser, "laser", "baud", lo=300, hi=1_000_000))
+    laser.setdefault("baud", 115200)
+    laser["unit"] = _num(laser, "laser", "unit", 1e-3, lo=0, lo_open=True)
+    laser["full_scale"] = _num(laser, "laser", "full_scale", 0.04, lo=0, lo_open=True)
+    if laser.setdefault("surface", "active") not in ("active", "inactive"):
+        raise BenchError(f"{source}: laser.surface must be \"active\" or \"inactive\"")
+    if kind == "hardware" and not isinstance(laser.get("port"), str):
+        raise BenchError(f"{source}: laser.port: the controller's serial port is needed on a hardware bench")
+    act = doc.get("actuator")
+    try:
+        if isinstance(act, dict) and "file" in act:
+            path = Path(act["file"])
+            actuator = load_actuator(path if path.is_absolute() or base_dir is None else base_dir / path)
+        elif isinstance(act, dict):
+            actuator = actuator_from_mapping(act)
+        else:
+            raise BenchError(f"{source}: [actuator]: missing (preset = \"table1\", keys, or file = \"...\")")
+    except ActuatorError as exc:
+        raise BenchError(f"{source}: {exc}") from None
+    sim = dict(doc.get("sim", {}))
+    try:
+        faults = Faults.from_mapping(sim.pop("faults", {}) or {})
+    except ValueError as exc:
+        raise BenchError(f"{source}: {exc}") from None
+    return BenchConfig(name=str(b.get("name", "bench")), kind=kind, clock=clock if kind == "simulated" else "real",
+                       amplifier=spec, limit_voltage=limit, source=src, laser=laser,
+                       monitors=dict(doc.get("monitors", {"kind": "none"})), actuator=actuator, sim=sim,
+                       faults=faults, text=text, path=source)
+
+
+def load_bench(path: str | Path | None = None) -> BenchConfig:
+    p = Path(path) if path is not None else DEFAULT_BENCH
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BenchError(f"{p}: cannot read ({exc})") from None
+    return bench_from_toml(text, str(p), p.parent)

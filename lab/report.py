@@ -1,0 +1,55 @@
+"""Plain-language summaries of run files (the end of `lab run`, and `lab report`)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from analysis.actuator import actuator_from_toml
+from analysis.curve import analyse
+from analysis.geometry import Spot, angles_from_run
+
+from .config import bench_from_toml
+from .runfile import open_run, read_samples
+
+
+def run_angles(path: str | Path):
+    """(samples, AngleSeries, actuator) of a bending run, with the spot as the bench file describes it."""
+    with open_run(path) as f:
+        s = read_samples(f)
+        actuator = actuator_from_toml(str(f.attrs["actuator"]))
+        surface = "active"
+        try:
+            surface = bench_from_toml(str(f.attrs["bench"])).laser.get("surface", "active")
+        except ValueError:
+            pass
+    length = analyse(actuator).length
+    series = angles_from_run(s["displacement"], s["laser_distance"], s["voltage_command"], length,
+                             actuator.spring_outer_radius, Spot(surface))
+    return s, series, actuator
+
+
+def run_summary_lines(path: str | Path) -> list[str]:
+    with open_run(path) as f:
+        a = f.attrs
+        kind = str(a.get("protocol_kind", ""))
+        status, reason = str(a.get("status")), str(a.get("reason"))
+        s = read_samples(f)
+    n = s["time"].size
+    lines = [f"run file:  {path}", f"status:    {status} ({reason})", f"samples:   {n}"]
+    if n:
+        lines.append(f"peak command: {np.max(np.abs(s['voltage_command'])) / 1e3:.4g} kV")
+    if "breakdown" in reason and n:
+        lines.append(f"failure:   breakdown at {s['voltage_command'][-1] / 1e3:.4g} kV command")
+    if kind == "bending_ramp" and n:
+        try:
+            _, series, _ = run_angles(path)
+            if np.any(series.valid):
+                i = int(np.nanargmax(series.angle))
+                lines.append(f"max angle: {math.degrees(series.angle[i]):.1f}° ± {math.degrees(series.sigma[i]):.1f}° "
+                             f"at {s['voltage_command'][i] / 1e3:.4g} kV")
+        except ValueError as exc:
+            lines.append(f"angle:     not computed ({exc})")
+    return lines

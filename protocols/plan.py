@@ -1,0 +1,123 @@
+"""A protocol compiled to a timed plan: segments the engine executes, and the command waveform.
+
+Segment kinds:
+- ``level``: a level set from software and held (the staircase, holds, rests). If the host died
+  during one, the level would stay on (the run engine's watchdog and safe state cover this).
+- ``waveform``: a hardware-timed waveform that starts and ends at 0 V (the continuous ramp).
+- ``sine``: a hardware-timed burst of whole cycles starting and ending at the low level.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import BendingRamp, Protocol, SinusoidDrive, StepHold
+
+BASELINE_RATE = 20.0  # Hz: samples during the 0 V baseline
+ARB_MAX_POINTS = 65536
+
+
+@dataclass(frozen=True)
+class Segment:
+    kind: str  # "level", "waveform", "sine"
+    duration: float  # s
+    sample_times: np.ndarray  # s from the segment's start
+    label: str
+    level: float = 0.0  # V (level)
+    wave_rate: float = 0.0  # Hz (waveform)
+    wave: np.ndarray | None = None  # V at the amplifier output (waveform)
+    freq: float = 0.0  # Hz (sine)
+    low: float = 0.0  # V (sine)
+    high: float = 0.0  # V (sine)
+    cycles: int = 0  # (sine)
+    laser_distance: float | None = None  # m, where the spot is during this segment
+    move_laser: bool = False  # the operator moves the spot to laser_distance before this segment
+
+    def command(self, t: np.ndarray | float) -> np.ndarray:
+        """The voltage command (V at the amplifier output) at times t from the segment's start."""
+        t = np.asarray(t, dtype=float)
+        if self.kind == "level":
+            return np.full(t.shape, self.level)
+        if self.kind == "waveform":
+            k = np.clip((t * self.wave_rate).astype(np.int64), 0, self.wave.size - 1)
+            return self.wave[k]
+        phase = 2 * np.pi * self.freq * t
+        v = self.low + (self.high - self.low) * 0.5 * (1 - np.cos(phase))
+        return np.where(t < self.cycles / self.freq, v, self.low)
+
+    @property
+    def peak(self) -> float:
+        if self.kind == "level":
+            return self.level
+        if self.kind == "waveform":
+            return float(self.wave.max())
+        return self.high
+
+
+def _times(duration: float, rate: float, start: float = 0.0) -> np.ndarray:
+    n = int(math.floor((duration - start) * rate + 1e-9))
+    return start + (np.arange(n) + 1) / rate
+
+
+def _ramp(p: BendingRamp) -> list[Segment]:
+    moves = list(p.laser_positions)
+    segs = [Segment("level", p.baseline, _times(p.baseline, BASELINE_RATE), "baseline 0 V", 0.0,
+                    laser_distance=moves[0].distance if moves else None, move_laser=bool(moves))]
+    dist = moves[0].distance if moves else None
+    if p.mode == "staircase":
+        nxt = 1
+        for v in p.levels():
+            move = False
+            while nxt < len(moves) and v >= moves[nxt].from_voltage - 1e-9:
+                dist, move, nxt = moves[nxt].distance, True, nxt + 1
+            segs.append(Segment("level", p.dwell, (np.arange(p.samples_per_step) + 1) * p.dwell / p.samples_per_step,
+                                f"{v / 1e3:.4g} kV", v, laser_distance=dist, move_laser=move))
+        return segs
+    ramp_time = (p.stop_voltage - p.start_voltage) / p.rate
+    fall = max(0.01, p.stop_voltage / 1e6)  # back to 0 V at 1 kV/ms
+    total = ramp_time + fall
+    rate = min(10_000.0, (ARB_MAX_POINTS - 2) / total)
+    t = np.arange(int(math.ceil(total * rate)) + 1) / rate
+    wave = np.where(t <= ramp_time, p.start_voltage + p.rate * t,
+                    p.stop_voltage * np.clip(1 - (t - ramp_time) / fall, 0, 1))
+    wave[0] = wave[-1] = 0.0
+    segs.append(Segment("waveform", t[-1], _times(ramp_time, p.sample_rate), "continuous ramp",
+                        wave_rate=rate, wave=wave, laser_distance=dist))
+    return segs
+
+
+def _drive(p: SinusoidDrive) -> list[Segment]:
+    segs = []
+    for f in p.frequencies:
+        settle_cycles = math.ceil(p.settle_time * f)
+        n = settle_cycles + p.cycles_at(f)
+        dur = n / f
+        segs.append(Segment("sine", dur, _times(dur, p.sample_rate), f"{f:g} Hz", freq=f, low=p.low_voltage,
+                            high=p.high_voltage, cycles=n))
+        if p.rest_time > 0:
+            segs.append(Segment("level", p.rest_time, _times(p.rest_time, p.sample_rate), "rest 0 V", 0.0))
+    return segs
+
+
+def _hold(p: StepHold) -> list[Segment]:
+    segs = [Segment("level", 1.0, _times(1.0, BASELINE_RATE), "baseline 0 V", 0.0)]
+    for v in p.voltages:
+        segs.append(Segment("level", p.hold, _times(p.hold, p.sample_rate), f"hold {v / 1e3:.4g} kV", v))
+        if p.rest > 0:
+            segs.append(Segment("level", p.rest, _times(p.rest, p.sample_rate), "rest 0 V", 0.0))
+    return segs
+
+
+def compile_plan(p: Protocol) -> list[Segment]:
+    return {"bending_ramp": _ramp, "sinusoid": _drive, "step_hold": _hold}[p.kind](p)
+
+
+def plan_duration(segments: list[Segment]) -> float:
+    return float(sum(s.duration for s in segments))
+
+
+def plan_samples(segments: list[Segment]) -> int:
+    return int(sum(s.sample_times.size for s in segments))

@@ -1,0 +1,121 @@
+"""A protocol against the bench's limits, before anything is armed: every violation at once, by name.
+
+Currents use the actuator's capacitance from the model (analysis.electrical) at the largest
+stretch it can reach (its failure state), so the estimate is conservative: I = C dV/dt for
+hardware-timed waveforms, and for a level step the charge C·ΔV against what the amplifier can
+deliver within its 1 ms peak rating.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis.actuator import Actuator
+from analysis.curve import analyse
+from analysis.electrical import capacitance
+
+from .load import ProtocolError
+from .model import Protocol
+from .plan import ARB_MAX_POINTS, Segment, compile_plan
+
+
+@dataclass(frozen=True)
+class BenchLimits:
+    """What the bench allows (SI), gathered by lab.config from the bench file."""
+
+    limit_voltage: float  # V at the amplifier output (configured, ≤ the rating)
+    gain: float  # V/V
+    source_range: tuple[float, float]  # source volts
+    slew_rate: float  # V/s
+    dc_current: float  # A
+    peak_current: float  # A, for at most 1 ms
+    rms_current: float  # A
+    source_load: str  # "INF" required
+    arb_supported: bool
+    laser_rate: float | None  # polls/s the laser link sustains (None: no laser)
+    laser_full_scale: float | None  # m
+    actuator: Actuator | None
+
+
+def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tuple[list[Segment], list[str]]:
+    """(plan, warnings) or ProtocolError listing every violation with the limit it breaks."""
+    problems: list[str] = []
+    warnings: list[str] = []
+    segs = compile_plan(p)
+    if limits.source_load.upper() not in ("INF", "INFINITY", "HIGHZ"):
+        problems.append(f"bench source.load: {limits.source_load!r}: the generator must drive the amplifier at "
+                        "high impedance (INF); at 50 Ω the real voltage is twice the programmed one")
+    peak = max((s.peak for s in segs), default=0.0)
+    if peak > limits.limit_voltage:
+        key = {"bending_ramp": "ramp.stop_voltage", "sinusoid": "drive.high_voltage", "step_hold": "hold.voltages"}[p.kind]
+        problems.append(f"{key}: {peak:g} V exceeds the amplifier limit {limits.limit_voltage:g} V")
+    src_peak = peak / limits.gain
+    if not limits.source_range[0] - 1e-12 <= src_peak <= limits.source_range[1] + 1e-12:
+        problems.append(f"source: {src_peak:g} V at the source is outside its range {limits.source_range} V")
+    rates = [getattr(p, "sample_rate", 0.0)]
+    if p.kind == "bending_ramp" and p.mode == "staircase":
+        rates = [p.samples_per_step / p.dwell]
+    if limits.laser_rate is not None and p.kind in ("bending_ramp", "step_hold") and max(rates) > limits.laser_rate:
+        problems.append(f"sample rate: {max(rates):g} Hz exceeds what the laser link sustains "
+                        f"({limits.laser_rate:g} polls/s)")
+    if p.kind == "sinusoid":
+        for f in p.frequencies:
+            if p.sample_rate < 8 * f:
+                warnings.append(f"drive.sample_rate: {p.sample_rate:g} Hz is under 8 samples per cycle at {f:g} Hz")
+    if any(s.kind == "waveform" for s in segs) and not limits.arb_supported:
+        problems.append("ramp.mode: \"continuous\" needs arbitrary waveforms, which this bench's source does not "
+                        "support (use a staircase)")
+    for s in segs:
+        if s.kind == "waveform" and s.wave.size > ARB_MAX_POINTS:
+            problems.append(f"{s.label}: {s.wave.size} points exceed {ARB_MAX_POINTS}")
+    a = limits.actuator
+    if a is not None:
+        res = analyse(a)
+        c = float(capacitance(a, max(res.failure.lam, res.lambda_1i)))
+        _check_currents(segs, c, limits, problems)
+        if p.kind == "bending_ramp":
+            for i, m in enumerate(p.laser_positions):
+                if m.distance > res.length:
+                    problems.append(f"laser_positions[{i}].distance: {m.distance * 1e3:.4g} mm is beyond the "
+                                    f"actuator's length {res.length * 1e3:.4g} mm")
+        if peak >= res.failure.voltage and res.failure.voltage > 0:
+            warnings.append(f"the model predicts failure ({res.failure_mode}) at {res.failure.voltage / 1e3:.4g} kV, "
+                            f"below the protocol's peak {peak / 1e3:.4g} kV: the run is expected to end there")
+    if problems:
+        raise ProtocolError(source, problems)
+    return segs, warnings
+
+
+def _check_currents(segs: list[Segment], c: float, limits: BenchLimits, problems: list[str]) -> None:
+    prev = 0.0
+    worst_rms = 0.0
+    for s in segs:
+        if s.kind == "level":
+            dq = c * abs(s.level - prev)
+            if dq > limits.peak_current * 1e-3:
+                problems.append(f"{s.label}: a {abs(s.level - prev):g} V step into {c * 1e9:.3g} nF needs "
+                                f"{dq * 1e6:.3g} µC, more than {limits.peak_current * 1e3:g} mA can give in 1 ms")
+            prev = s.level
+            continue
+        if s.kind == "waveform":
+            t = np.arange(s.wave.size) / s.wave_rate
+            v = s.wave
+        else:
+            n = max(64, int(64 * min(s.cycles, 4)))
+            t = np.linspace(0, min(s.cycles, 4) / s.freq, n)
+            v = s.command(t)
+        dvdt = np.diff(v) / np.diff(t)
+        slew = float(np.max(np.abs(dvdt)))
+        if slew > limits.slew_rate:
+            problems.append(f"{s.label}: slew {slew:.3g} V/s exceeds the amplifier's {limits.slew_rate:.3g} V/s")
+        i = c * dvdt
+        ipk = float(np.max(np.abs(i)))
+        if ipk > limits.dc_current:
+            problems.append(f"{s.label}: peak current {ipk * 1e3:.3g} mA into {c * 1e9:.3g} nF exceeds the "
+                            f"{limits.dc_current * 1e3:g} mA rating")
+        worst_rms = max(worst_rms, float(np.sqrt(np.mean(i**2))))
+        prev = float(v[-1])
+    if worst_rms > limits.rms_current:
+        problems.append(f"rms current {worst_rms * 1e3:.3g} mA exceeds the {limits.rms_current * 1e3:g} mA rating")
