@@ -136,8 +136,8 @@ class FunctionGenerator:
                               "the real voltage into the amplifier would be (R+50)/R times the programmed one; "
                               "refusing to arm")
         if d.limits:
-            self.write(f"{d.src(ch)}VOLT:LIM:HIGH {v_high:.6g}")
-            self.write(f"{d.src(ch)}VOLT:LIM:LOW {v_low:.6g}")
+            self.write(f"{d.src(ch)}VOLT:LIM:HIGH {v_high:.17g}")
+            self.write(f"{d.src(ch)}VOLT:LIM:LOW {v_low:.17g}")
             self.write(f"{d.src(ch)}VOLT:LIM:STAT ON")
         self.write(f"{d.src(ch)}APPL:DC DEF,DEF,0")
         self.check_errors("prepare")
@@ -153,7 +153,7 @@ class FunctionGenerator:
     def set_dc(self, volts: float) -> None:
         """A DC level set from software: it stays on if the host dies (prefer :meth:`upload_arb`)."""
         self._check_level(volts)
-        self.write(f"{self.dialect.src(self.channel)}APPL:DC DEF,DEF,{volts:.6g}")
+        self.write(f"{self.dialect.src(self.channel)}APPL:DC DEF,DEF,{volts:.17g}")
         self.sync()
 
     def sine(self, freq: float, v_low: float, v_high: float) -> None:
@@ -162,7 +162,7 @@ class FunctionGenerator:
         if not (math.isfinite(freq) and freq > 0):
             raise SafetyError(f"generator: frequency {freq!r} Hz must be finite and > 0")
         s = self.dialect.src(self.channel)
-        self.write(f"{s}APPL:SIN {freq:.9g},{v_high - v_low:.6g},{(v_high + v_low) / 2:.6g}")
+        self.write(f"{s}APPL:SIN {freq:.9g},{v_high - v_low:.17g},{(v_high + v_low) / 2:.17g}")
         self.check_errors("sine")
 
     def burst(self, ncycles: int, phase_deg: float = 0.0) -> None:
@@ -200,8 +200,8 @@ class FunctionGenerator:
         self.write(f"{s}FUNC:ARB {name}")
         self.write(f"{s}FUNC:ARB:SRAT {sample_rate:.9g}")
         self.write(f"{s}FUNC:ARB:FILT STEP")
-        self.write(f"{s}VOLT:LOW {lo:.6g}")  # low first: from the default ±50 mV, high first would
-        self.write(f"{s}VOLT:HIGH {hi:.6g}")  # pass through a level below a 0 V limit
+        self.write(f"{s}VOLT:LOW {lo:.17g}")  # low first: from the default ±50 mV, high first would
+        self.write(f"{s}VOLT:HIGH {hi:.17g}")  # pass through a level below a 0 V limit
         self.burst(1)
         self.check_errors("upload_arb")
 

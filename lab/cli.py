@@ -8,10 +8,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from drivers.errors import InstrumentError, SafetyError
 from lab import __version__
 from lab.commands import inspect_cmd, instruments_cmd, model_cmd, run_cmd
 
-USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, KeyError)
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, KeyError, SafetyError, InstrumentError)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -26,6 +26,7 @@ class InterlockMonitor:
     stop: StopCriteria
     invalid_streak: int = 0
     recent: deque = field(default_factory=deque)  # (time in segment, monitor) over the last cycle
+    collapse_seen: int = 0  # consecutive samples with the output collapsed
 
     def check(self, seg: Segment, command: float, r: Reading, since_change: float) -> None:
         """``since_change``: seconds since the level (or waveform) last changed."""
@@ -48,10 +49,19 @@ class InterlockMonitor:
                 self.recent.popleft()
             full_cycle = since_change > 1.5 / seg.freq + s.settle_time and since_change < seg.cycles / seg.freq
             collapsed = full_cycle and max(v for _, v in self.recent) < 0.5 * seg.high
-        if collapsed or (abs(im) > s.current_trip and vm < 0.5 * max(command, 1.0)):
-            raise Interlock("breakdown", f"breakdown: the voltage monitor collapsed to {vm / 1e3:.3g} kV at a "
-                            f"command of {command / 1e3:.4g} kV, current {im * 1e3:.3g} mA",
-                            expected=s.on_breakdown)
+        collapsed = collapsed or (abs(im) > s.current_trip and command > 200.0 and vm < 0.5 * command)
+        self.collapse_seen = self.collapse_seen + 1 if collapsed else 0
+        # one sample cannot tell a breakdown from an amplifier trip (both spike): the next one can. A
+        # shorted film keeps drawing the current limit while commanded; a tripped amplifier draws none.
+        if self.collapse_seen >= 2:
+            if abs(im) >= 0.1 * s.current_trip:
+                raise Interlock("breakdown", f"breakdown: the voltage monitor collapsed to {vm / 1e3:.3g} kV at a "
+                                f"command of {command / 1e3:.4g} kV, current {im * 1e3:.3g} mA",
+                                expected=s.on_breakdown)
+            raise Interlock("output_lost", f"amplifier output lost: the voltage monitor reads {vm / 1e3:.3g} kV at "
+                            f"a command of {command / 1e3:.4g} kV with no current (tripped or disabled)")
+        if collapsed:
+            return
         if abs(im) > s.current_trip:
             raise Interlock("current_trip", f"current trip: {abs(im) * 1e3:.3g} mA > {s.current_trip * 1e3:.3g} mA "
                             f"at {command / 1e3:.4g} kV")

@@ -95,6 +95,7 @@ class Rig:
         if not self.output_on:
             self.generator.output(True)
             self.output_on = True
+        self.generator.check_errors(f"level {volts:g} V")
 
     def start_segment(self, seg: Segment) -> None:
         """Start a hardware-timed segment (waveform or sine burst); it ends at its start level by itself."""
@@ -131,6 +132,15 @@ class Rig:
     def safe_state(self) -> list[str]:
         """Amplifier commanded to 0 V and source output off, from any state; never raises."""
         failed = self.generator.safe_state() if hasattr(self, "generator") else ["no generator"]
+        if failed and hasattr(self, "generator"):  # the link dropped: try once more on a fresh connection
+            try:
+                fresh = FunctionGenerator(open_resource(self.address), channel=int(self.cfg.source["channel"]))
+                retry = fresh.safe_state()
+                failed = [] if not retry else failed + [f"reconnected, still: {r}" for r in retry]
+                if not retry:
+                    self.generator = fresh
+            except Exception as exc:  # noqa: BLE001
+                failed.append(f"reconnect failed: {exc}")
         self.output_on = False
         if self.sim is not None:
             self.sim.daq_stop()

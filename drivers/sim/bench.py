@@ -6,8 +6,9 @@ The unchanged drivers talk to it over real byte streams: the generator simulator
 
 Physics advances lazily to the clock's time whenever anything is observed, in substeps (≤ 0.5 ms
 while the source moves; one exact step while it holds still):
-- amplifier: gain, output clipped to its rating, slew-limited; current C(λ) dV/dt + V/R_leak;
-  overcurrent (beyond the 1 ms peak, or beyond the DC rating for > 1 ms) trips the output to 0 V;
+- amplifier: gain, output clipped to its rating, slew-limited and current-limited (a step into the
+  capacitive load charges at the peak current); current C(λ) dV/dt + V/R_leak; overcurrent beyond
+  the DC rating for > 1 ms (or the injected fault) trips the output to 0 V;
   monitors with noise;
 - actuator: the model's angle (drivers.sim.scene) followed with a first-order lag; breakdown at a
   voltage drawn near the model's failure voltage (or set in the faults), seen as a current spike
@@ -167,10 +168,12 @@ class SimulatedBench:
         spec, s = self.s.amplifier, self.s
         t_new = self.t + dt
         target = self._target(t_new)
-        dv = max(-spec.slew_rate * dt, min(spec.slew_rate * dt, target - self.output))
-        v_new = self.output + dv
         lam = self.bending.lambda_1i + self.theta / self.bending.actuator.angle_scale
         c = float(capacitance(self.bending.actuator, lam))
+        # slew-limited, and current-limited into the capacitive load (a step charges at the peak current)
+        dv_max = min(spec.slew_rate, spec.peak_current / c) * dt
+        dv = max(-dv_max, min(dv_max, target - self.output))
+        v_new = self.output + dv
         i = c * dv / dt + v_new / s.leak_resistance
         if s.faults.overcurrent_at is not None and t_new >= s.faults.overcurrent_at and not self.tripped:
             i = max(i, 2 * spec.peak_current)

@@ -17,7 +17,7 @@ class Faults:
     laser_invalid: list[tuple[float, float]] = field(default_factory=list)  # (start, duration): XXXXXXXX
     laser_over_range: list[tuple[float, float]] = field(default_factory=list)  # (start, duration): +FFFFFFF
     visa_error_at: float | None = None  # the generator queues a SCPI error at this time
-    generator_disconnect_at: float | None = None  # the generator's socket closes at this time
+    generator_disconnect_at: float | None = None  # the generator drops its connection once at this time
     breakdown_voltage: float | None = None  # V: breakdown here instead of near the model's failure
     overcurrent_at: float | None = None  # the amplifier trips on overcurrent at this time
 

@@ -70,6 +70,7 @@ class GeneratorSimulator:
         self.log: list[str] = []
         self._lock = threading.Lock()
         self._visa_error_done = False
+        self._dropped = False
         self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._srv.bind(("127.0.0.1", 0))
@@ -145,7 +146,9 @@ class GeneratorSimulator:
         buf = b""
         conn.settimeout(0.1)
         while not self._stop.is_set():
-            if self.faults.generator_disconnect_at is not None and self.clock() >= self.faults.generator_disconnect_at:
+            if (self.faults.generator_disconnect_at is not None and not self._dropped
+                    and self.clock() >= self.faults.generator_disconnect_at):
+                self._dropped = True  # one drop, like a network glitch: a new connection works
                 conn.close()
                 return
             try:

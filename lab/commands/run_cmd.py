@@ -77,6 +77,9 @@ def main(args: argparse.Namespace) -> int:
     protocol, ptext = load_protocol(ppath)
     cfg = load_bench(args.bench)
     plan, warnings = validate(protocol, cfg.limits, str(ppath))
+    if cfg.kind == "hardware" and cfg.monitors.get("kind", "none") == "none":
+        warnings.append("this bench has no amplifier monitors: breakdown and current trips cannot be detected, "
+                        "so the run goes on to the protocol's end (the amplifier's own protection still acts)")
     for w in warnings:
         print(f"note: {w}", file=sys.stderr)
     armed = _confirm_arm(cfg, args)

@@ -1,0 +1,297 @@
+"""Every exit path of a run ends at 0 V with the output off, asserted on the simulator's own state."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import tracemalloc
+
+import h5py
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drivers.sim.faults import Faults
+from lab.config import load_bench
+from lab.engine import run
+from lab.recorder import Recorder
+from lab.rig import Rig
+from lab.runfile import read_samples, summarise
+from protocols.load import ProtocolError, protocol_from_toml
+from protocols.validate import validate
+
+HOLD = """
+[protocol]
+kind = "step_hold"
+name = "test hold"
+[hold]
+voltages = [1000.0, 2000.0]
+hold = 1.0
+rest = 0.5
+sample_rate = 20.0
+"""
+
+RAMP = """
+[protocol]
+kind = "bending_ramp"
+name = "test ramp"
+[ramp]
+mode = "staircase"
+start_voltage = 1000.0
+stop_voltage = 5000.0
+step = 500.0
+dwell = 0.5
+samples_per_step = 5
+[[laser_positions]]
+from_voltage = 0.0
+distance = 0.045
+[[laser_positions]]
+from_voltage = 3000.0
+distance = 0.025
+"""
+
+
+def bench(**faults):
+    return dataclasses.replace(load_bench(), faults=Faults(**faults))
+
+
+def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run.h5"):
+    cfg = cfg or bench()
+    proto = protocol_from_toml(text)
+    plan, _ = validate(proto, cfg.limits)
+    rig = Rig(cfg)
+    if patch:
+        patch(rig)
+    rec = Recorder(tmp_path / name, {"protocol": text, "protocol_name": proto.name, "protocol_kind": proto.kind,
+                                     "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": "{}"},
+                   clock_kind="virtual")
+    try:
+        result = run(proto, plan, rig, rec, armed=True, subscribers=subscribers)
+        assert_safe(rig)
+    finally:
+        rig.close()
+    return result, tmp_path / name
+
+
+def assert_safe(rig: Rig) -> None:
+    """The truth is the simulator's state, not what the engine believes."""
+    sim = rig.sim
+    sim.clock.sleep(0.01)
+    sim.advance()
+    ch = sim.generator.ch[1]
+    assert not ch.output, "source output left on"
+    assert sim.generator.output_voltage(sim.clock.now()) == 0.0
+    assert ch.offset == 0.0 and not ch.burst
+    assert sim.output == 0.0, "amplifier output not at 0 V"
+
+
+class At:
+    """A subscriber that does something at the n-th sample."""
+
+    def __init__(self, n, action):
+        self.n, self.action, self.k = n, action, 0
+
+    def on_sample(self, s):
+        self.k += 1
+        if self.k == self.n:
+            self.action()
+
+    def on_event(self, t, m):
+        pass
+
+
+def test_normal_end(tmp_path):
+    res, path = execute(tmp_path)
+    assert res.status == "completed" and res.reason == "protocol finished"
+    s = summarise(path)
+    assert s.status == "completed" and s.samples == res.samples == 20 + 2 * 20 + 2 * 10
+
+
+def test_exception_inside_a_driver(tmp_path):
+    def patch(rig):
+        real = rig.laser.read
+        calls = {"n": 0}
+
+        def flaky(output=1):
+            calls["n"] += 1
+            if calls["n"] == 30:
+                raise RuntimeError("driver bug")
+            return real(output)
+        rig.laser.read = flaky
+    res, path = execute(tmp_path, patch=patch)
+    assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
+    assert summarise(path).status == "failed"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals(tmp_path, sig):
+    res, path = execute(tmp_path, subscribers=(At(25, lambda: os.kill(os.getpid(), sig)),))
+    assert res.status == "aborted" and signal.Signals(sig).name in res.reason
+    assert summarise(path).status == "aborted"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+
+
+def test_breakdown_ends_the_ramp_as_asked(tmp_path):
+    res, path = execute(tmp_path, RAMP, cfg=bench(breakdown_voltage=3200.0))
+    assert res.status == "completed" and "breakdown" in res.reason
+    s = read_samples(h5py.File(path, "r"))
+    assert s["voltage_command"][-1] == pytest.approx(3500.0)
+
+
+def test_current_trip_interlock(tmp_path):
+    text = HOLD + "\n[stop]\ncurrent_trip = 15e-6\n"
+    leaky = dataclasses.replace(bench(), sim={**bench().sim, "leak_resistance": 1e8})  # 10 µA per kV
+    res, path = execute(tmp_path, text, cfg=leaky)
+    assert res.status == "aborted" and res.reason.startswith("interlock: current trip")
+    s = read_samples(h5py.File(path, "r"))
+    assert s["voltage_command"][-1] == 2000.0  # 1 kV (10 µA) held; 2 kV (20 µA) tripped
+
+
+def test_overcurrent_on_the_amplifier(tmp_path):
+    res, _ = execute(tmp_path, cfg=bench(overcurrent_at=1.5))
+    assert res.status == "aborted" and "amplifier output lost" in res.reason  # a trip is not a breakdown
+
+
+def test_monitor_departing_from_the_command(tmp_path):
+    def patch(rig):
+        real = rig.sim.monitors
+        rig.sim.monitors = lambda: (real()[0] * 0.8, real()[1])
+    res, _ = execute(tmp_path, patch=patch)
+    assert res.status == "aborted" and "departs from the command" in res.reason
+
+
+def test_laser_invalid_streak(tmp_path):
+    res, _ = execute(tmp_path, cfg=bench(laser_invalid=[(1.2, 100.0)]))
+    assert "laser lost" in res.reason and res.status == "completed"
+
+
+def test_lost_laser(tmp_path):
+    res, path = execute(tmp_path, cfg=bench(laser_disconnect_at=1.5))
+    assert res.status == "failed" and "instrument lost" in res.reason
+    assert summarise(path).samples > 0
+
+
+def test_generator_error_queue_and_dropped_link(tmp_path):
+    res, _ = execute(tmp_path, cfg=bench(visa_error_at=1.2))
+    assert res.status == "failed" and "Queue overflow" in res.reason
+    res, _ = execute(tmp_path, cfg=bench(generator_disconnect_at=1.2), name="drop.h5")
+    assert res.status == "failed" and res.safe_state_failures == []  # made safe on a fresh connection
+
+
+def test_garbled_serial_bytes_do_not_end_the_run(tmp_path):
+    res, path = execute(tmp_path, cfg=bench(serial_garble_rate=0.05))
+    assert res.status == "completed"
+    s = read_samples(h5py.File(path, "r"))
+    assert np.all(s["laser_state"][np.isnan(s["displacement"])] == 1)
+
+
+def test_laser_moves_are_recorded(tmp_path):
+    res, path = execute(tmp_path, RAMP)
+    with h5py.File(path, "r") as f:
+        s = read_samples(f)
+        events = [m.decode() if isinstance(m, bytes) else m for m in f["events"]["message"][:]]
+    assert set(np.unique(s["laser_distance"])) == {0.045, 0.025}
+    assert any("move the laser spot to 25 mm" in e for e in events)
+    assert s["laser_distance"][s["voltage_command"] >= 3000].min() == 0.025
+
+
+def test_every_dataset_has_units_and_the_file_explains_itself(tmp_path):
+    _, path = execute(tmp_path)
+    with h5py.File(path, "r") as f:
+        for name, d in f["samples"].items():
+            assert "units" in d.attrs, name
+        for key in ("protocol", "bench", "actuator", "instruments", "software_version", "start_time", "end_time"):
+            assert key in f.attrs, key
+
+
+def test_an_existing_file_is_never_overwritten(tmp_path):
+    (tmp_path / "run.h5").write_bytes(b"precious")
+    with pytest.raises(FileExistsError, match="never overwritten"):
+        Recorder(tmp_path / "run.h5", {}, "virtual")
+    assert (tmp_path / "run.h5").read_bytes() == b"precious"
+
+
+def test_soak_one_simulated_hour_no_sample_lost_flat_memory(tmp_path):
+    text = """
+[protocol]
+kind = "step_hold"
+name = "soak"
+[hold]
+voltages = [3000.0]
+hold = 3600.0
+rest = 1.0
+sample_rate = 10.0
+"""
+    mem = []
+    tracemalloc.start()
+    sub = At(5000, lambda: mem.append(tracemalloc.get_traced_memory()[0]))
+    sub2 = At(35000, lambda: mem.append(tracemalloc.get_traced_memory()[0]))
+
+    class Both:
+        def on_sample(self, s):
+            sub.on_sample(s)
+            sub2.on_sample(s)
+
+        def on_event(self, t, m):
+            pass
+    res, path = execute(tmp_path, text, subscribers=(Both(),))
+    tracemalloc.stop()
+    assert res.status == "completed"
+    s = read_samples(h5py.File(path, "r"))
+    assert s["time"].size == 20 + 36000 + 10
+    assert np.all(np.diff(s["time"]) > 0)
+    assert mem[1] - mem[0] < 2e6, f"memory grew by {(mem[1] - mem[0]) / 1e6:.1f} MB over 30000 samples"
+
+
+# ---------- limits ----------
+
+levels = st.lists(st.floats(1.0, 6500.0), min_size=1, max_size=4)
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(levels, st.floats(0.2, 1.0), st.sampled_from(["hold", "ramp", "sine"]))
+def test_no_command_exceeds_the_limit(tmp_path_factory, volts, dur, kind):
+    tmp = tmp_path_factory.mktemp("lim")
+    peak = max(volts)
+    if kind == "hold":
+        text = f'[protocol]\nkind="step_hold"\nname="p"\n[hold]\nvoltages={volts}\nhold={dur}\nrest=0.1\nsample_rate=10.0\n'
+    elif kind == "ramp":
+        text = (f'[protocol]\nkind="bending_ramp"\nname="p"\n[ramp]\nmode="staircase"\nstart_voltage=0.0\n'
+                f'stop_voltage={max(peak, 1.0)}\nstep={max(peak, 1.0) / 3}\ndwell={dur}\nsamples_per_step=3\n'
+                f'[[laser_positions]]\nfrom_voltage=0.0\ndistance=0.02\n')
+    else:
+        text = (f'[protocol]\nkind="sinusoid"\nname="p"\n[drive]\nlow_voltage=0.0\nhigh_voltage={max(peak, 1.0)}\n'
+                f'frequencies=[10.0]\ncycles=3\nsettle_time=0.1\nrest_time=0.1\nsample_rate=100.0\n'
+                f'[stop]\nlaser_invalid_streak=100000\n')
+    cfg = bench(breakdown_voltage=1e9)
+    seen = {}
+    res, path = execute(tmp, text, cfg=cfg, patch=lambda rig: seen.setdefault("sim", rig.sim))
+    assert res.status == "completed", res.reason
+    sim = seen["sim"]
+    top = cfg.limit_voltage / cfg.amplifier.gain
+    levels_sent = []
+    for cmd in sim.generator.log:  # every level the generator was told, from its own log
+        head, _, arg = cmd.partition(" ")
+        if not head.endswith(("APPL:DC", "APPL:SIN", "VOLT:HIGH", "VOLT:LIM:HIGH")):
+            continue
+        vals = [float(v) for v in arg.split(",") if v.strip() not in ("", "DEF")]
+        if head.endswith("APPL:DC"):
+            levels_sent.append(vals[-1])
+        elif head.endswith("APPL:SIN"):
+            levels_sent.append(vals[2] + vals[1] / 2)
+        elif head.endswith(("VOLT:HIGH", "VOLT:LIM:HIGH")):
+            levels_sent.append(vals[0])
+    assert levels_sent and max(levels_sent) <= top * (1 + 1e-9)
+    assert sim.peak_output <= cfg.limit_voltage * (1 + 1e-9)  # the amplifier's own output, the truth
+    with h5py.File(path, "r") as f:
+        s = read_samples(f)
+    assert np.max(s["voltage_command"]) <= cfg.limit_voltage
+
+
+def test_a_protocol_beyond_the_limit_is_refused_before_arming():
+    cfg = bench()
+    text = HOLD.replace("[1000.0, 2000.0]", "[1000.0, 7000.0]")
+    with pytest.raises(ProtocolError, match="hold.voltages: 7000 V exceeds the amplifier limit 6500 V"):
+        validate(protocol_from_toml(text), cfg.limits)
