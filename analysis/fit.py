@@ -1,0 +1,159 @@
+"""Fitting model parameters to measured bending angle against voltage.
+
+Weighted least squares (scipy.optimize.least_squares, trust-region reflective) in the logarithm of
+each free parameter, so bounds are natural and the parameters' scales do not matter. The
+covariance is (JᵀWJ)⁻¹ with the given σ taken as absolute (not rescaled by χ²): with honest σ,
+1σ intervals hold the truth about 68 % of the time (tested over many seeds); χ²/dof and its
+p-value say whether the σ and the model are honest. Points above the model's failure voltage are
+compared with the model's maximum angle, so the objective stays continuous.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, stats
+
+from .actuator import Actuator, ActuatorError
+from .curve import analyse
+
+FITTABLE = ("shear_modulus", "spring_rate", "spring_bending_stiffness", "relative_permittivity", "breakdown_field",
+            "prestretch_long", "prestretch_circ", "precompression", "spring_modulus", "film_thickness")
+DEFAULT_BOUNDS = {"shear_modulus": (1e3, 1e7), "spring_rate": (1e-3, 1e6), "spring_bending_stiffness": (1e-9, 10.0),
+                  "relative_permittivity": (1.0, 20.0), "breakdown_field": (1e6, 1e9), "prestretch_long": (1.0, 10.0),
+                  "prestretch_circ": (1.0, 10.0), "precompression": (0.05, 1.0), "spring_modulus": (1e6, 1e12),
+                  "film_thickness": (1e-5, 1e-2)}
+
+
+class FitError(ValueError):
+    """The data cannot support the fit asked for, and why."""
+
+
+@dataclass
+class FitResult:
+    names: list[str]
+    values: np.ndarray
+    sigmas: np.ndarray
+    correlation: np.ndarray
+    chi2: float
+    dof: int
+    p_value: float
+    n_points: int
+    success: bool
+    message: str
+    actuator: Actuator
+    predicted_failure_voltage: float
+    predicted_failure_sigma: float
+    predicted_failure_mode: str
+    observed_failure_voltage: float | None = None
+    fitted_angle: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    @property
+    def reduced_chi2(self) -> float:
+        return self.chi2 / self.dof if self.dof > 0 else math.nan
+
+    def to_json_dict(self) -> dict:
+        return {
+            "parameters": {n: {"value": float(v), "sigma": float(s)} for n, v, s in zip(self.names, self.values, self.sigmas)},
+            "correlation": self.correlation.tolist(),
+            "chi2": self.chi2, "dof": self.dof, "reduced_chi2": self.reduced_chi2, "p_value": self.p_value,
+            "n_points": self.n_points, "success": self.success, "message": self.message,
+            "predicted_failure": {"voltage": self.predicted_failure_voltage, "sigma": self.predicted_failure_sigma,
+                                  "mode": self.predicted_failure_mode},
+            "observed_failure_voltage": self.observed_failure_voltage,
+        }
+
+
+def model_angles(a: Actuator, volts: np.ndarray) -> np.ndarray:
+    """Model angle at each voltage; the failure angle at and beyond the failure voltage."""
+    r = analyse(a, volts)
+    return np.where(np.isfinite(r.angle), r.angle, r.failure.angle)
+
+
+def _actuator(base: Actuator, names: list[str], logp: np.ndarray) -> Actuator:
+    return base.with_(**{n: float(np.exp(x)) for n, x in zip(names, logp)})
+
+
+def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: dict | None = None,
+               observed_failure: float | None = None) -> FitResult:
+    """Fit the ``free`` parameters of ``base`` to angles (rad) ± sigmas at voltages (V)."""
+    V, y, s = (np.asarray(x, dtype=float).reshape(-1) for x in (volts, angles, sigmas))
+    if not (V.size == y.size == s.size):
+        raise FitError("voltages, angles and sigmas must have the same length")
+    ok = np.isfinite(V) & np.isfinite(y) & np.isfinite(s) & (s > 0)
+    V, y, s = V[ok], y[ok], s[ok]
+    for n in free:
+        if n not in FITTABLE:
+            raise FitError(f"--free: {n!r} cannot be fitted (one of {', '.join(FITTABLE)})")
+    if len(set(free)) != len(free) or not free:
+        raise FitError("--free: give one or more distinct parameters")
+    if V.size < len(free) + 2:
+        raise FitError(f"too few valid points: {V.size} for {len(free)} free parameter(s) (need at least {len(free) + 2})")
+    if np.count_nonzero(V > 0) < len(free) + 1:
+        raise FitError("too few points above 0 V to constrain the fit")
+    bnds = {**DEFAULT_BOUNDS, **(bounds or {})}
+    start = []
+    for n in free:
+        v = getattr(base, n)
+        if v is None:  # spring_rate / B0 from the formulas
+            v = base.k if n == "spring_rate" else base.B0
+        lo, hi = bnds[n]
+        start.append(min(max(float(v), lo * 1.0001), hi * 0.9999))
+    x0 = np.log(start)
+    lo = np.log([bnds[n][0] for n in free])
+    hi = np.log([bnds[n][1] for n in free])
+
+    def resid(x):
+        try:
+            return (model_angles(_actuator(base, free, x), V) - y) / s
+        except ActuatorError:
+            return np.full(y.size, 1e6)
+
+    sol = optimize.least_squares(resid, x0, bounds=(lo, hi), method="trf", x_scale=1.0, diff_step=1e-7,
+                                 xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400 * len(free))
+    J = sol.jac
+    try:
+        cov_log = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov_log = np.full((len(free), len(free)), np.inf)
+    vals = np.exp(sol.x)
+    sig = vals * np.sqrt(np.clip(np.diag(cov_log), 0, None))
+    d = np.sqrt(np.clip(np.diag(cov_log), 1e-300, None))
+    corr = cov_log / np.outer(d, d)
+    chi2 = float(np.sum(sol.fun**2))
+    dof = y.size - len(free)
+    a_fit = _actuator(base, free, sol.x)
+    res = analyse(a_fit)
+    # failure voltage's uncertainty, propagated through the same log-parameter covariance
+    grad = np.empty(len(free))
+    for i in range(len(free)):
+        h = 1e-6
+        xp, xm = sol.x.copy(), sol.x.copy()
+        xp[i] += h
+        xm[i] -= h
+        grad[i] = (analyse(_actuator(base, free, xp)).failure.voltage
+                   - analyse(_actuator(base, free, xm)).failure.voltage) / (2 * h)
+    vf_sigma = float(np.sqrt(max(grad @ cov_log @ grad, 0.0)))
+    return FitResult(list(free), vals, sig, corr, chi2, dof, float(stats.chi2.sf(chi2, dof)) if dof > 0 else math.nan,
+                     int(y.size), bool(sol.success), str(sol.message), a_fit, res.failure.voltage, vf_sigma,
+                     res.failure_mode, observed_failure, model_angles(a_fit, V))
+
+
+def level_means(command, angle, segment, settle_fraction: float = 0.5,
+                min_samples: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per level of a staircase: (voltage, mean angle, σ of the mean) from the settled part of each
+    level (its last ``1 - settle_fraction``), where at least ``min_samples`` valid angles exist."""
+    cmd, th, seg = (np.asarray(x) for x in (command, angle, segment))
+    V, m, e = [], [], []
+    for k in np.unique(seg):
+        idx = np.flatnonzero(seg == k)
+        idx = idx[int(len(idx) * settle_fraction):]
+        vals = th[idx][np.isfinite(th[idx])]
+        if vals.size < min_samples or not np.all(cmd[idx] == cmd[idx][0]):
+            continue
+        V.append(float(cmd[idx][0]))
+        m.append(float(np.mean(vals)))
+        e.append(float(np.std(vals, ddof=1) / math.sqrt(vals.size)))
+    return np.array(V), np.array(m), np.array(e)

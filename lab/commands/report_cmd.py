@@ -1,0 +1,54 @@
+"""`lab report`: a run's summary and its figure (angle against voltage, or crawling speed)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+from analysis.crawler import crawl_speeds
+from analysis.figures import crawler_figure, fit_figure
+from analysis.fit import level_means
+from protocols.load import protocol_from_toml
+
+from ..report import run_angles, run_summary_lines
+from ..runfile import open_run, read_samples
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("report", help="summary and figure of a run file")
+    p.add_argument("file")
+    p.add_argument("--figure", help="figure path (default: next to the file, .report.png)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    for line in run_summary_lines(args.file):
+        print(line)
+    with open_run(args.file) as f:
+        kind = str(f.attrs.get("protocol_kind", ""))
+        ptext = str(f.attrs.get("protocol", ""))
+        s = read_samples(f)
+    fig = Path(args.figure) if args.figure else Path(args.file).with_suffix(".report.png")
+    if kind == "bending_ramp":
+        s, series, actuator = run_angles(args.file)
+        V, m, e = level_means(s["voltage_command"], series.angle, s["segment"])
+        fit_figure(fig, V, m, e, actuator, "measured, with the model for the file's actuator (not fitted)",
+                   (s["voltage_command"], series.angle))
+        print(f"figure:    {fig}")
+    elif kind == "sinusoid":
+        from protocols.plan import compile_plan
+
+        plan = compile_plan(protocol_from_toml(ptext))
+        freq = {i: seg.freq for i, seg in enumerate(plan) if seg.kind == "sine"}
+        speeds = crawl_speeds(s["time"], s["displacement"], s["segment"], freq)
+        for c in speeds:
+            print(f"crawling:  {c.frequency:g} Hz: {c.speed * 1e3:.3g} ± {c.speed_sigma * 1e3:.2g} mm/s, "
+                  f"stride {c.stride * 1e3:.3g} mm/cycle ({c.n_points} points)")
+        crawler_figure(fig, s["time"], s["displacement"], s["segment"], speeds, {f: i for i, f in freq.items()})
+        print(f"figure:    {fig}")
+    else:
+        print(f"(no figure for a {kind} run)")
+    return 0
