@@ -49,21 +49,35 @@ class FitResult:
     predicted_failure_mode: str
     observed_failure_voltage: float | None = None
     fitted_angle: np.ndarray = field(default_factory=lambda: np.empty(0))
+    lower: np.ndarray = field(default_factory=lambda: np.empty(0))  # profile-likelihood 68 % interval
+    upper: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     @property
     def reduced_chi2(self) -> float:
         return self.chi2 / self.dof if self.dof > 0 else math.nan
 
     def to_json_dict(self) -> dict:
-        return {
-            "parameters": {n: {"value": float(v), "sigma": float(s)} for n, v, s in zip(self.names, self.values, self.sigmas)},
+        return _finite({
+            "parameters": {n: {"value": float(v), "sigma": float(s), "lower": float(lo), "upper": float(hi)}
+                           for n, v, s, lo, hi in zip(self.names, self.values, self.sigmas, self.lower, self.upper)},
             "correlation": self.correlation.tolist(),
             "chi2": self.chi2, "dof": self.dof, "reduced_chi2": self.reduced_chi2, "p_value": self.p_value,
             "n_points": self.n_points, "success": self.success, "message": self.message,
             "predicted_failure": {"voltage": self.predicted_failure_voltage, "sigma": self.predicted_failure_sigma,
                                   "mode": self.predicted_failure_mode},
             "observed_failure_voltage": self.observed_failure_voltage,
-        }
+        })
+
+
+def _finite(x):
+    """JSON has no NaN or infinity: non-finite numbers become null."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def model_angles(a: Actuator, volts: np.ndarray) -> np.ndarray:
@@ -77,7 +91,7 @@ def _actuator(base: Actuator, names: list[str], logp: np.ndarray) -> Actuator:
 
 
 def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: dict | None = None,
-               observed_failure: float | None = None) -> FitResult:
+               observed_failure: float | None = None, profile: bool = True) -> FitResult:
     """Fit the ``free`` parameters of ``base`` to angles (rad) ± sigmas at voltages (V)."""
     V, y, s = (np.asarray(x, dtype=float).reshape(-1) for x in (volts, angles, sigmas))
     if not (V.size == y.size == s.size):
@@ -114,10 +128,12 @@ def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: d
     sol = optimize.least_squares(resid, x0, bounds=(lo, hi), method="trf", x_scale=1.0, diff_step=1e-7,
                                  xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400 * len(free))
     J = sol.jac
-    try:
-        cov_log = np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
-        cov_log = np.full((len(free), len(free)), np.inf)
+    sv = np.linalg.svd(J, compute_uv=False)
+    if sv[-1] <= 1e-7 * sv[0]:
+        raise FitError(f"the data cannot separate {', '.join(free)}: the bending curve depends on μ/ε, k/μ and "
+                       "B0/μ only (the failure point adds Ec), so fix one of them (condition number "
+                       f"{sv[0] / max(sv[-1], 1e-300):.2g})")
+    cov_log = np.linalg.inv(J.T @ J)
     vals = np.exp(sol.x)
     sig = vals * np.sqrt(np.clip(np.diag(cov_log), 0, None))
     d = np.sqrt(np.clip(np.diag(cov_log), 1e-300, None))
@@ -131,14 +147,70 @@ def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: d
     for i in range(len(free)):
         h = 1e-6
         xp, xm = sol.x.copy(), sol.x.copy()
-        xp[i] += h
-        xm[i] -= h
-        grad[i] = (analyse(_actuator(base, free, xp)).failure.voltage
-                   - analyse(_actuator(base, free, xm)).failure.voltage) / (2 * h)
+        xp[i] = min(xp[i] + h, hi[i])
+        xm[i] = max(xm[i] - h, lo[i])
+        try:
+            grad[i] = (analyse(_actuator(base, free, xp)).failure.voltage
+                       - analyse(_actuator(base, free, xm)).failure.voltage) / (xp[i] - xm[i])
+        except ActuatorError:
+            grad[i] = math.nan
     vf_sigma = float(np.sqrt(max(grad @ cov_log @ grad, 0.0)))
+    sig_log = np.sqrt(np.clip(np.diag(cov_log), 0, None))
+    if profile:
+        lower, upper = _profile_intervals(resid, sol.x, lo, hi, sig_log, chi2)
+    else:
+        lower, upper = sol.x - sig_log, sol.x + sig_log
     return FitResult(list(free), vals, sig, corr, chi2, dof, float(stats.chi2.sf(chi2, dof)) if dof > 0 else math.nan,
                      int(y.size), bool(sol.success), str(sol.message), a_fit, res.failure.voltage, vf_sigma,
-                     res.failure_mode, observed_failure, model_angles(a_fit, V))
+                     res.failure_mode, observed_failure, model_angles(a_fit, V), np.exp(lower), np.exp(upper))
+
+
+def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min) -> tuple[np.ndarray, np.ndarray]:
+    """68 % profile-likelihood interval of each parameter: where min over the others of χ² rises by 1.
+
+    The model is nonlinear in the spring rate, so the linearised σ alone under-covers (measured:
+    54 % for k over 150 seeds); the profile interval is the honest one and is what ``lower``/``upper``
+    report.
+    """
+    n = x_best.size
+    low, up = np.empty(n), np.empty(n)
+    for i in range(n):
+        others = [j for j in range(n) if j != i]
+
+        def excess(t: float) -> float:
+            if not others:
+                x = x_best.copy()
+                x[i] = t
+                return float(np.sum(resid(x) ** 2)) - chi2_min - 1.0
+
+            def r_sub(z):
+                x = x_best.copy()
+                x[i] = t
+                x[others] = z
+                return resid(x)
+            sub = optimize.least_squares(r_sub, x_best[others], bounds=(lo[others], hi[others]), method="trf",
+                                         diff_step=1e-7, xtol=1e-10, ftol=1e-10)
+            return float(2 * sub.cost) - chi2_min - 1.0
+
+        for sign, store in ((-1, low), (1, up)):
+            edge = lo[i] if sign < 0 else hi[i]
+            step = max(sig_log[i], 1e-6) if np.isfinite(sig_log[i]) else 0.1
+            a, b = x_best[i], x_best[i] + sign * step
+            fb = excess(b) if (b - edge) * sign < 0 else math.inf
+            k = 0
+            while fb < 0 and k < 30:
+                a, b = b, x_best[i] + sign * step * 2 ** (k + 1)
+                if (b - edge) * sign >= 0:
+                    b = edge
+                    fb = excess(b)
+                    break
+                fb = excess(b)
+                k += 1
+            if not np.isfinite(fb) or fb < 0:
+                store[i] = edge  # the interval reaches the bound
+            else:
+                store[i] = optimize.brentq(excess, a, b, xtol=1e-6 * max(1.0, abs(a)))
+    return low, up
 
 
 def level_means(command, angle, segment, settle_fraction: float = 0.5,

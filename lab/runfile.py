@@ -25,13 +25,17 @@ def open_run(path: str | Path, mode: str = "r") -> h5py.File:
     try:
         f = h5py.File(p, mode)
     except OSError as first:
+        msg = str(first).lower()
+        if "signature" in msg:
+            raise RunFileError(f"{p}: not an HDF5 file") from None
+        if "already open for write" not in msg and "consistency flags" not in msg:
+            raise RunFileError(f"{p}: corrupt or truncated HDF5 file ({first})") from None
         if mode != "r":
-            raise RunFileError(f"{p}: cannot open for writing ({first}); an interrupted run file is read-only") from None
+            raise RunFileError(f"{p}: an interrupted run file opens read-only ({first})") from None
         try:  # a writer that died in SWMR mode leaves a flag only SWMR readers accept
             f = h5py.File(p, "r", swmr=True)
-        except OSError as exc:
-            kind = "not an HDF5 file" if "signature" in str(exc).lower() else "corrupt or truncated HDF5 file"
-            raise RunFileError(f"{p}: {kind} ({exc})") from None
+        except OSError as exc:  # (SWMR readers retry bad checksums: only reached for flagged files)
+            raise RunFileError(f"{p}: corrupt or truncated HDF5 file ({exc})") from None
     if "schema_version" not in f.attrs or "samples" not in f:
         f.close()
         raise RunFileError(f"{p}: an HDF5 file, but not a run file of this lab (no schema_version or samples)")

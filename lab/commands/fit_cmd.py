@@ -48,9 +48,9 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(doc))
         return 0
     print(f"fit of {res.n_points} points from {len(args.files)} run(s): {res.message}")
-    for n, v, e in zip(res.names, res.values, res.sigmas):
+    for n, v, e, lo, hi in zip(res.names, res.values, res.sigmas, res.lower, res.upper):
         k, u = UNITS.get(n, (1.0, ""))
-        print(f"  {n:24s} {v / k:12.5g} ± {e / k:.3g} {u}")
+        print(f"  {n:24s} {v / k:12.5g} ± {e / k:.3g} {u}   (68 % profile interval {lo / k:.5g} to {hi / k:.5g})")
     if len(res.names) > 1:
         print("  correlation: " + np.array2string(res.correlation, precision=3).replace("\n", "\n               "))
     print(f"  chi2/dof = {res.chi2:.4g}/{res.dof} = {res.reduced_chi2:.3g}  (p = {res.p_value:.3g})")

@@ -1,0 +1,222 @@
+"""Post-hoc analysis: geometry against a brute-force ray cast, closed-loop fits, coverage, bad files."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from analysis.fit import FitError, fit_angles, level_means, model_angles
+from analysis.geometry import angle_from_deflection, angle_sigma, small_angle, spot_on_actuator
+from tests.model_cases import CONSISTENT
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def ray_cast(theta: float, x: float, La: float, r: float, surface: str, n: int = 200_001) -> float | None:
+    """Brute force: sample the bent surface as a dense polyline, find where the vertical line at x
+    crosses it, and return the surface's displacement there (None if it never reaches x)."""
+    if theta == 0:
+        return 0.0
+    R = La / theta + r  # the inactive side keeps its length La
+    rho = R - r if surface == "inactive" else R + r
+    phi = np.linspace(0.0, theta, n)
+    px = rho * np.sin(phi)
+    py = -R + rho * np.cos(phi)
+    if px.max() < x:
+        return None
+    k = int(np.argmax(px >= x))  # the first crossing from the clamp
+    t = (x - px[k - 1]) / (px[k] - px[k - 1])
+    y = py[k - 1] + t * (py[k] - py[k - 1])
+    return (-r if surface == "inactive" else r) - y
+
+
+@pytest.mark.parametrize("surface", ["active", "inactive"])
+@pytest.mark.parametrize("theta_deg", [0.5, 5.0, 30.0, 60.0, 89.0, 120.0])
+def test_exact_inversion_against_ray_cast(surface, theta_deg):
+    La, r = 0.054, 0.01
+    theta = math.radians(theta_deg)
+    for x in (0.01, 0.025, 0.04):
+        d = ray_cast(theta, x, La, r, surface)
+        if d is None:
+            continue
+        got = float(angle_from_deflection(d, x, La, r, surface))
+        assert got == pytest.approx(theta, rel=2e-6, abs=1e-9), (x, surface)
+        assert spot_on_actuator(d, x, got)
+
+
+def test_small_angle_shortcut_error_is_measured_and_large_where_it_matters():
+    La, r = 0.054, 0.01
+    errs = {}
+    for deg in (1.0, 10.0, 30.0, 60.0):
+        th = math.radians(deg)
+        d = ray_cast(th, 0.027, La, r, "active")
+        errs[deg] = abs(float(small_angle(d, 0.027, La)) / th - 1)
+    # the shortcut ignores the surface offset (4rδ) and δ²: already ~percent at 1°, tens of % by 60°
+    assert errs[1.0] > 1e-3 and errs[60.0] > 0.1 and errs[60.0] > errs[10.0] > errs[1.0]
+
+
+def test_spot_past_the_tip_is_flagged():
+    La, r = 0.054, 0.01
+    th = math.radians(150)
+    assert ray_cast(th, 0.05, La, r, "active") is None  # the arc curls back before 50 mm
+    d = ray_cast(th, 0.02, La, r, "active")
+    assert spot_on_actuator(d, 0.02, angle_from_deflection(d, 0.02, La, r, "active"))
+
+
+def test_uncertainty_propagation_matches_monte_carlo():
+    La, r, x, th = 0.054, 0.01, 0.03, math.radians(40)
+    d = ray_cast(th, x, La, r, "active")
+    sd, sx = 2e-6, 0.3e-3
+    rng = np.random.default_rng(0)
+    mc = angle_from_deflection(d + rng.normal(0, sd, 200_000), x + rng.normal(0, sx, 200_000), La, r, "active")
+    lin = float(angle_sigma(d, x, La, r, "active", sd, sx))
+    assert lin == pytest.approx(float(np.std(mc)), rel=0.03)
+
+
+def test_level_means():
+    cmd = np.repeat([0.0, 1000.0, 2000.0], 10)
+    seg = np.repeat([0, 1, 2], 10)
+    ang = np.where(cmd > 0, cmd * 1e-4, 0.0) + np.tile(np.linspace(-1e-4, 1e-4, 10), 3)
+    V, m, e = level_means(cmd, ang, seg)
+    assert list(V) == [0.0, 1000.0, 2000.0] and m[1] == pytest.approx(0.1 + 0.5e-4 * 10 / 9, rel=1e-2)
+
+
+def _coverage(n: int, profile: bool, seed: int) -> np.ndarray:
+    truth = CONSISTENT
+    V = np.arange(250.0, 5500.0, 250.0)
+    y0 = model_angles(truth, V)
+    sig = 0.003 + 0.01 * y0  # σ of 10-20 % on k: a regime where linearisation is only approximate
+    rng = np.random.default_rng(seed)
+    T = np.array([truth.shear_modulus, truth.spring_rate])
+    start = truth.with_(shear_modulus=25e3, spring_rate=120.0)
+    hits = np.zeros(2)
+    for _ in range(n):
+        r = fit_angles(start, V, y0 + rng.normal(0, sig), sig, ["shear_modulus", "spring_rate"], profile=profile)
+        hits += (np.abs(r.values - T) <= r.sigmas) if not profile else ((r.lower <= T) & (T <= r.upper))
+    return hits / n
+
+
+def test_fit_coverage_over_many_seeds():
+    """With honest σ, about 68 % of the 1σ intervals hold the truth (binomial sd 2.3 % at n = 400)."""
+    frac = _coverage(400, profile=False, seed=7)
+    assert np.all((frac > 0.61) & (frac < 0.75)), frac
+
+
+def test_profile_interval_coverage():
+    frac = _coverage(80, profile=True, seed=3)  # binomial sd 5 % at n = 80
+    assert np.all((frac > 0.52) & (frac < 0.84)), frac
+
+
+def test_fit_refuses_what_the_data_cannot_support():
+    V = np.array([0.0, 1000.0, 2000.0])
+    y = model_angles(CONSISTENT, V)
+    with pytest.raises(FitError, match="too few valid points"):
+        fit_angles(CONSISTENT, V, y, np.full(3, 1e-3), ["shear_modulus", "spring_rate"])
+    with pytest.raises(FitError, match="cannot be fitted"):
+        fit_angles(CONSISTENT, np.arange(10.0), np.zeros(10), np.ones(10), ["coils_per_inch"])
+    with pytest.raises(FitError, match="same length"):
+        fit_angles(CONSISTENT, V, y[:2], np.ones(3), ["shear_modulus"])
+
+
+# ---------- closed loop through the simulated bench and the CLI ----------
+
+def lab(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "lab.cli", *args], capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def ramp_file(tmp_path_factory):
+    """A simulated ramp with known parameters: μ = 12 kPa, k = 260 N/m (not the bench defaults)."""
+    d = tmp_path_factory.mktemp("closed")
+    bench = (ROOT / "lab/benches/simulated.toml").read_text()
+    bench = bench.replace("shear_modulus = 15e3", "shear_modulus = 12e3").replace("spring_rate = 200.0", "spring_rate = 260.0")
+    bench = bench.replace("laser_noise = 0.5e-6", "laser_noise = 20e-6")  # a noisier sensor than the default
+    (d / "bench.toml").write_text(bench)
+    p = lab("run", "bending_ramp_2_6kV", "--bench", str(d / "bench.toml"), "--out", str(d), "--quiet")
+    assert p.returncode == 0, p.stderr
+    return next(d.glob("*.h5"))
+
+
+def test_closed_loop_fit_recovers_known_parameters(ramp_file, tmp_path):
+    f = tmp_path / "run.h5"
+    shutil.copy(ramp_file, f)
+    # start the fit from Table 1's printed values, far from the truth
+    p = lab("fit", str(f), "--free", "shear_modulus,spring_rate", "--json")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    mu, k = doc["parameters"]["shear_modulus"], doc["parameters"]["spring_rate"]
+    assert abs(mu["value"] - 12e3) < 4 * mu["sigma"] and mu["sigma"] < 0.05 * 12e3
+    assert abs(k["value"] - 260.0) < 4 * k["sigma"] and k["sigma"] < 0.2 * 260
+    assert 0.3 < doc["reduced_chi2"] < 3.0
+    assert Path(doc["figure"]).exists()
+    with h5py.File(f, "r") as h:
+        g = h["analysis"][doc["written"][0]]
+        assert g.attrs["shear_modulus"] == pytest.approx(mu["value"])
+        assert g["fitted_angle"].attrs["units"] == "rad"
+        assert h["samples"]["displacement"].shape[0] > 0  # raw samples untouched
+    with h5py.File(ramp_file, "r") as a, h5py.File(f, "r") as b:
+        assert np.array_equal(a["samples"]["displacement"][:], b["samples"]["displacement"][:], equal_nan=True)
+
+
+def test_report_and_design_commands(ramp_file, tmp_path):
+    f = tmp_path / "run.h5"
+    shutil.copy(ramp_file, f)
+    p = lab("report", str(f))
+    assert p.returncode == 0 and "max angle" in p.stdout and (tmp_path / "run.report.png").exists()
+    p = lab("design", "--out", str(tmp_path / "design"), "--resolution", "41")
+    assert p.returncode == 0, p.stderr
+    assert "loss of tension stops being the failure mode" in p.stdout
+    data = np.load(tmp_path / "design" / "design_studies.npz")
+    assert data["map_mode"].shape == (41, 41) and (tmp_path / "design" / "fig10_prestretch.png").exists()
+
+
+def test_bad_files_get_clear_errors(ramp_file, tmp_path):
+    trunc = tmp_path / "trunc.h5"
+    trunc.write_bytes(ramp_file.read_bytes()[: ramp_file.stat().st_size // 3])
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as h:
+        h["x"] = np.arange(3)
+    text = tmp_path / "text.h5"
+    text.write_text("hello")
+    for path, words in ((trunc, "corrupt or truncated"), (foreign, "not a run file of this lab"),
+                        (text, "not an HDF5 file"), (tmp_path / "missing.h5", "no such file")):
+        for cmd in ("fit", "report", "inspect"):
+            p = lab(cmd, str(path))
+            assert p.returncode == 2, (cmd, path, p.stderr)
+            assert words in p.stderr and "Traceback" not in p.stderr, (cmd, p.stderr)
+
+
+def test_interrupted_file_is_read_but_not_written(tmp_path):
+    path = tmp_path / "crash.h5"
+    code = (f"import os\nfrom lab.recorder import Recorder\nr = Recorder({str(path)!r}, {{'protocol_kind': 'bending_ramp'}}, 'virtual')\n"
+            "for k in range(100):\n    r.append(time=k*0.1, voltage_command=0.0, voltage_monitor=0.0, current_monitor=0.0,"
+            " displacement=1e-3, laser_distance=0.03, laser_state=0, segment=0)\nr.flush()\nos._exit(1)\n")
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=False, timeout=60)
+    p = lab("inspect", str(path), "--json")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["status"] == "interrupted" and doc["samples"] == 100
+
+
+def test_too_few_points_and_wrong_kind(tmp_path):
+    p = lab("run", "gripper_holds", "--out", str(tmp_path), "--quiet")
+    assert p.returncode == 0
+    f = next(tmp_path.glob("*.h5"))
+    p = lab("fit", str(f))
+    assert p.returncode == 2 and "fits need a bending ramp" in p.stderr
+
+
+def test_degenerate_parameters_are_refused_with_the_physics():
+    V = np.linspace(200, 5000, 25)
+    y = model_angles(CONSISTENT, V)
+    with pytest.raises(FitError, match="μ/ε, k/μ and B0/μ"):
+        fit_angles(CONSISTENT.with_(spring_bending_stiffness=CONSISTENT.B0), V, y, 1e-3 + 0.01 * y,
+                   ["shear_modulus", "spring_rate", "relative_permittivity", "spring_bending_stiffness"])
