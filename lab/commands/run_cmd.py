@@ -10,9 +10,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from analysis.actuator import TABLE1  # noqa: F401  (keeps the analysis package import cheap to check)
 from drivers.errors import SafetyError
-from protocols.load import ProtocolError, library_protocol, load_protocol
+from protocols.load import library_protocol, load_protocol
 from protocols.plan import plan_duration, plan_samples
 from protocols.validate import validate
 
@@ -31,6 +30,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="runs", help="directory for the run file (default: ./runs)")
     p.add_argument("--arm", action="store_true", help="energise real hardware without the typed confirmation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--live", action="store_true", help="show the live window (pyqtgraph) during the run")
     p.set_defaults(func=main)
 
 
@@ -90,10 +90,19 @@ def main(args: argparse.Namespace) -> int:
                 "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": json.dumps(rig.identities)}
         recorder = Recorder(path, meta, clock_kind=cfg.clock)
         prog = Progress(plan_samples(plan), enabled=not args.quiet)
+        subs: tuple = (prog,)
+        live = None
+        if args.live:
+            from ..live import LiveWindow
+
+            live = LiveWindow(f"lab run: {protocol.name}")
+            subs = (prog, live)
         try:
-            result = run(protocol, plan, rig, recorder, armed=armed, subscribers=(prog,))
+            result = run(protocol, plan, rig, recorder, armed=armed, subscribers=subs)
         finally:
             prog.close()
+            if live is not None:
+                live.close()
     finally:
         rig.close()
     _summary(result, path, plan_duration(plan))
