@@ -120,8 +120,10 @@ class KeyenceSimulator:
         if self.baud:
             target = t_in + (cmd_len + len(reply)) * 10.0 / self.baud + self.latency
             delay = target - time.monotonic()
-            if delay > 3e-4:
-                time.sleep(delay - 2e-4)  # sleep() overshoots by ~0.1 ms: spin for the rest
+            # sleep() overshoots (0.1 ms typically, 1-2 ms at times on a VM): sleep short, spin the rest
+            margin = 2e-3 if delay > 4e-3 else 2e-4
+            if delay > margin + 1e-4:
+                time.sleep(delay - margin)
             while time.monotonic() < target:
                 pass
         try:
