@@ -24,6 +24,17 @@ from .model import MODES  # noqa: E402
 DEG = 180 / math.pi
 
 
+def _finish(fig, ax, path: str | Path, xlabel: str, ylabel: str) -> Path:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
 def fit_figure(path: str | Path, volts, angles, sigmas, fitted: Actuator, title: str,
                samples: tuple[np.ndarray, np.ndarray] | None = None, observed_failure: float | None = None) -> Path:
     res = analyse(fitted)
@@ -38,15 +49,8 @@ def fit_figure(path: str | Path, volts, angles, sigmas, fitted: Actuator, title:
     ax.plot([vf / 1e3], [res.failure.angle * DEG], "*", ms=14, color="C3", label=f"predicted failure ({res.failure_mode})")
     if observed_failure is not None:
         ax.axvline(observed_failure / 1e3, ls="--", color="0.4", lw=1, label="observed breakdown")
-    ax.set_xlabel("voltage (kV)")
-    ax.set_ylabel("bending angle (°)")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _finish(fig, ax, path, "voltage (kV)", "bending angle (°)")
 
 
 def crawler_figure(path: str | Path, time, position, segment, speeds: list[CrawlSpeed], seg_of_freq: dict[float, int]) -> Path:
@@ -57,14 +61,7 @@ def crawler_figure(path: str | Path, time, position, segment, speeds: list[Crawl
         ax.plot(t[m], (x[m] - x[m][0]) * 1e3, ".", ms=2,
                 label=f"{s.frequency:g} Hz: {s.speed * 1e3:.2f} ± {s.speed_sigma * 1e3:.2f} mm/s, "
                       f"stride {s.stride * 1e3:.2f} mm")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("position (mm, from each segment's start)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _finish(fig, ax, path, "time (s)", "position (mm, from each segment's start)")
 
 
 def prestretch_figure(path: str | Path, pm: PrestretchMap) -> Path:
