@@ -1,0 +1,47 @@
+"""Bending angle from a laser reading: the exact inversion and the small-angle shortcut 2Lδ/x²
+against a brute-force ray cast of the bent actuator (tests/test_analysis.py::ray_cast), and their cost.
+
+    python bench/geometry_error.py
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from analysis.geometry import angle_from_deflection, small_angle  # noqa: E402
+from tests.test_analysis import ray_cast  # noqa: E402
+
+
+def main() -> None:
+    La, r = 0.054, 0.01  # the default bench's actuator: 54 mm long, 10 mm outer radius
+    print(f"{'angle':>6} {'spot':>8} {'exact: rel. error':>18} {'2Lδ/x²: rel. error':>20}")
+    for deg in (1, 5, 10, 30, 60, 90):
+        th = math.radians(deg)
+        for x in (0.050, 0.027):
+            d = ray_cast(th, x, La, r, "active")
+            if d is None:
+                print(f"{deg:>5}° {x * 1e3:>5.0f} mm {'spot off the actuator':>39}")
+                continue
+            e1 = abs(float(angle_from_deflection(d, x, La, r, "active")) / th - 1)
+            e2 = abs(float(small_angle(d, x, La)) / th - 1)
+            print(f"{deg:>5}° {x * 1e3:>5.0f} mm {e1:>18.1e} {e2:>20.1e}")
+    d = np.linspace(1e-5, 0.02, 1_000_000)
+    t = time.perf_counter()
+    angle_from_deflection(d, 0.027, La, r, "active")
+    t1 = time.perf_counter() - t
+    t = time.perf_counter()
+    small_angle(d, 0.027, La)
+    t2 = time.perf_counter() - t
+    print(f"\n10^6 readings: exact {t1 * 1e3:.1f} ms, shortcut {t2 * 1e3:.1f} ms ({t1 / t2:.1f}x); "
+          "the exact inversion's error is the ray cast's own discretisation")
+
+
+if __name__ == "__main__":
+    main()
