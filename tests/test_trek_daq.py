@@ -45,10 +45,18 @@ def test_capacitive_current_limits_are_checked_before_arming():
     assert str(amp.check_waveform(t, 7000 * t, c)[0]).startswith("output voltage: 7000 V exceeds")
 
 
-def test_daq_module_imports_without_nidaqmx_and_says_why():
+def test_nidaqmx_installed_without_the_ni_driver_is_a_clear_message():
+    import nidaqmx  # noqa: F401  (the optional package is in the test extras; the NI driver is not)
+
     ok, why = nidaqmx_available()
-    if "nidaqmx" not in sys.modules and not ok:
-        assert "not installed" in why or "driver not found" in why
-    if not ok:
-        with pytest.raises(InstrumentLost, match="DAQ 'Dev1'"):
-            NidaqmxBackend("Dev1")
+    assert not ok and "NI-DAQmx driver not found" in why
+    with pytest.raises(InstrumentLost, match="DAQ 'Dev1': NI-DAQmx driver not found"):
+        NidaqmxBackend("Dev1")
+
+
+def test_without_the_nidaqmx_package(monkeypatch):
+    monkeypatch.setitem(sys.modules, "nidaqmx", None)  # import nidaqmx now raises ImportError
+    ok, why = nidaqmx_available()
+    assert not ok and "not installed" in why
+    with pytest.raises(InstrumentLost, match="pip install"):
+        NidaqmxBackend("Dev1")
