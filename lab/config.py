@@ -95,6 +95,9 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     if src.get("kind", "generator") not in ("generator", "daq"):
         raise BenchError(f"{source}: source.kind must be \"generator\" or \"daq\"")
     src.setdefault("kind", "generator")
+    if src["kind"] == "daq":
+        raise BenchError(f"{source}: source.kind = \"daq\": the run engine drives a function generator only in this "
+                         "version (the DAQ backend exists in drivers/daq.py but is not wired into runs)")
     src.setdefault("channel", 1)
     src.setdefault("load", "INF")
     if kind == "hardware" and src["kind"] == "generator" and not isinstance(src.get("address"), str):
@@ -125,9 +128,15 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
         faults = Faults.from_mapping(sim.pop("faults", {}) or {})
     except ValueError as exc:
         raise BenchError(f"{source}: {exc}") from None
+    monitors = dict(doc.get("monitors", {"kind": "none"}))
+    if monitors.get("kind", "none") not in ("none", "simulated"):
+        raise BenchError(f"{source}: monitors.kind = {monitors.get('kind')!r}: only \"none\" (or \"simulated\" on a "
+                         "simulated bench) in this version; amplifier monitors through NI-DAQmx are not wired in yet")
+    if monitors.get("kind") == "simulated" and kind == "hardware":
+        raise BenchError(f"{source}: monitors.kind = \"simulated\" on a hardware bench")
     return BenchConfig(name=str(b.get("name", "bench")), kind=kind, clock=clock if kind == "simulated" else "real",
                        amplifier=spec, limit_voltage=limit, source=src, laser=laser,
-                       monitors=dict(doc.get("monitors", {"kind": "none"})), actuator=actuator, sim=sim,
+                       monitors=monitors, actuator=actuator, sim=sim,
                        faults=faults, text=text, path=source)
 
 
