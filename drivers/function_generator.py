@@ -14,7 +14,12 @@ and Rigol DG1000Z entries are from their programming guides and unconfirmed on h
 - 33500B: two channels (``SOUR1:``, ``OUTP1``), ``VOLT:LIM``, arbitrary waveforms ``DATA:ARB``.
 - 33210A/33220A: one channel (no channel suffix), no voltage limits (software clamp only), arbitrary
   waveforms through ``DATA VOLATILE``/``FUNC:USER`` (not implemented here: use DC steps or a DAQ).
-- Rigol DG1000Z: ``:OUTP1:LOAD INF`` (reads back 9.9E37), ``:SOUR1:APPL:SIN``; no limits command used.
+- Rigol DG1000Z: ``:OUTP1:LOAD INF`` (reads back 9.9E37); no limits command used.
+
+No ``APPLy``: on these instruments it also switches the output on (and the trigger to immediate),
+so a sine set with it would play continuously, starting at mid-level, before a burst is armed.
+Levels use ``FUNC DC`` + ``VOLT:OFFS``; waveforms are configured with the output off and switched
+on only once armed, resting at their start level.
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ class FunctionGenerator:
             raise InstrumentError(f"{self.dialect.name} has no channel {channel}")
         self.v_low: float | None = None
         self.v_high: float | None = None
+        self._function = "?"
 
     # ---- transport ----
     def _call(self, fn, cmd: str):
@@ -139,9 +145,11 @@ class FunctionGenerator:
             self.write(f"{d.src(ch)}VOLT:LIM:HIGH {v_high:.17g}")
             self.write(f"{d.src(ch)}VOLT:LIM:LOW {v_low:.17g}")
             self.write(f"{d.src(ch)}VOLT:LIM:STAT ON")
-        self.write(f"{d.src(ch)}APPL:DC DEF,DEF,0")
+        self.write(f"{d.src(ch)}FUNC DC")
+        self.write(f"{d.src(ch)}VOLT:OFFS 0")
         self.check_errors("prepare")
         self.v_low, self.v_high = v_low, v_high
+        self._function = "DC"
 
     def _check_level(self, *volts: float) -> None:
         if self.v_low is None or self.v_high is None:
@@ -153,16 +161,27 @@ class FunctionGenerator:
     def set_dc(self, volts: float) -> None:
         """A DC level set from software: it stays on if the host dies (prefer :meth:`upload_arb`)."""
         self._check_level(volts)
-        self.write(f"{self.dialect.src(self.channel)}APPL:DC DEF,DEF,{volts:.17g}")
+        s = self.dialect.src(self.channel)
+        if self._function != "DC":
+            self.write(f"{s}BURS:STAT OFF")
+            self.write(f"{s}FUNC DC")
+            self._function = "DC"
+        self.write(f"{s}VOLT:OFFS {volts:.17g}")
         self.sync()
 
     def sine(self, freq: float, v_low: float, v_high: float) -> None:
-        """Continuous sine between v_low and v_high (e.g. 0-6 V for a 0-6 kV crawler drive)."""
+        """A sine between v_low and v_high (e.g. 0-6 V for a 0-6 kV drive), set up with the output
+        off; it plays continuously once the output is on, unless :meth:`burst` arms a burst first."""
         self._check_level(v_low, v_high)
         if not (math.isfinite(freq) and freq > 0):
             raise SafetyError(f"generator: frequency {freq!r} Hz must be finite and > 0")
         s = self.dialect.src(self.channel)
-        self.write(f"{s}APPL:SIN {freq:.9g},{v_high - v_low:.17g},{(v_high + v_low) / 2:.17g}")
+        self.output(False)
+        self.write(f"{s}FUNC SIN")
+        self._function = "SIN"
+        self.write(f"{s}FREQ {freq:.9g}")
+        self.write(f"{s}VOLT:LOW {v_low:.17g}")  # low first: from a 0 V DC level, high first would
+        self.write(f"{s}VOLT:HIGH {v_high:.17g}")  # pass through a level below a 0 V limit
         self.check_errors("sine")
 
     def burst(self, ncycles: int, phase_deg: float = 0.0) -> None:
@@ -194,9 +213,11 @@ class FunctionGenerator:
         hi, lo = max(float(v.max()), 1e-3), min(float(v.min()), 0.0)
         norm = (2 * v - (hi + lo)) / (hi - lo)
         s = self.dialect.src(self.channel)
+        self.output(False)  # a new function plays at once on an open output
         self.write(f"{s}DATA:VOL:CLE")
         self.write(f"{s}DATA:ARB {name}," + ",".join(f"{x:.6f}" for x in norm))
         self.write(f"{s}FUNC ARB")
+        self._function = "ARB"
         self.write(f"{s}FUNC:ARB {name}")
         self.write(f"{s}FUNC:ARB:SRAT {sample_rate:.9g}")
         self.write(f"{s}FUNC:ARB:FILT STEP")
@@ -210,6 +231,7 @@ class FunctionGenerator:
         self.sync()
 
     def output(self, on: bool) -> None:
+        """Switch the output relay. Turning it on is refused until prepare() has verified the load."""
         if on and self.v_low is None:
             raise SafetyError("generator: prepare() must come before the output is switched on")
         self.write(f"{self.dialect.outp(self.channel)} {'ON' if on else 'OFF'}")
@@ -219,7 +241,8 @@ class FunctionGenerator:
         """Output off and 0 V, from any state; never raises. Returns what could not be done."""
         failed = []
         s, o = self.dialect.src(self.channel), self.dialect.outp(self.channel)
-        for cmd in (f"{o} OFF", f"{s}BURS:STAT OFF", f"{s}APPL:DC DEF,DEF,0", f"{o} OFF", "*OPC?"):
+        self._function = "DC"
+        for cmd in (f"{o} OFF", f"{s}BURS:STAT OFF", f"{s}FUNC DC", f"{s}VOLT:OFFS 0", f"{o} OFF", "*OPC?"):
             try:
                 if cmd.endswith("?"):
                     self.query(cmd)

@@ -100,6 +100,7 @@ class Rig:
     def start_segment(self, seg: Segment) -> None:
         """Start a hardware-timed segment (waveform or sine burst); it ends at its start level by itself."""
         self._require_armed()
+        self.output_on = False  # the driver switches the output off while it reconfigures
         if seg.kind == "waveform":
             self.generator.upload_arb("RUN", self.amplifier.source_volts(seg.wave), seg.wave_rate)
         elif seg.kind == "sine":
@@ -108,9 +109,8 @@ class Rig:
             self.generator.burst(seg.cycles, phase_deg=-90.0)
         else:
             raise ValueError(seg.kind)
-        if not self.output_on:
-            self.generator.output(True)
-            self.output_on = True
+        self.generator.output(True)  # armed: the burst rests at its start level (0 V) until triggered
+        self.output_on = True
         self.generator.trigger()
 
     def read(self) -> Reading:

@@ -274,15 +274,9 @@ def test_no_command_exceeds_the_limit(tmp_path_factory, volts, dur, kind):
     levels_sent = []
     for cmd in sim.generator.log:  # every level the generator was told, from its own log
         head, _, arg = cmd.partition(" ")
-        if not head.endswith(("APPL:DC", "APPL:SIN", "VOLT:HIGH", "VOLT:LIM:HIGH")):
-            continue
-        vals = [float(v) for v in arg.split(",") if v.strip() not in ("", "DEF")]
-        if head.endswith("APPL:DC"):
-            levels_sent.append(vals[-1])
-        elif head.endswith("APPL:SIN"):
-            levels_sent.append(vals[2] + vals[1] / 2)
-        elif head.endswith(("VOLT:HIGH", "VOLT:LIM:HIGH")):
-            levels_sent.append(vals[0])
+        assert "APPL" not in head  # APPLy switches the output on: never used
+        if head.endswith(("VOLT:OFFS", "VOLT:HIGH", "VOLT:LIM:HIGH")):
+            levels_sent.append(float(arg))
     assert levels_sent and max(levels_sent) <= top * (1 + 1e-9)
     assert sim.peak_output <= cfg.limit_voltage * (1 + 1e-9)  # the amplifier's own output, the truth
     with h5py.File(path, "r") as f:

@@ -36,7 +36,7 @@ def test_load_left_at_50_ohm_refuses_to_arm_and_sends_no_level():
     g = FunctionGenerator(res)
     with pytest.raises(SafetyError, match="not high impedance"):
         g.prepare(0.0, 6.0)
-    assert not any("APPL" in c or "VOLT:LIM:STAT ON" in c for c in res.written)
+    assert not any("APPL" in c or "VOLT:OFFS" in c or "VOLT:LIM:STAT ON" in c for c in res.written)
     with pytest.raises(SafetyError, match="prepare"):
         g.set_dc(1.0)
     with pytest.raises(SafetyError, match="prepare"):
@@ -95,8 +95,7 @@ def sim_gen():
 def test_simulator_doubles_at_50_ohm_and_prepare_fixes_it(sim_gen):
     sim, g = sim_gen
     # what a naive script does: a level at the 50 Ω default, into the Trek's high-impedance input
-    g.write("SOUR1:APPL:DC DEF,DEF,3")
-    g.write("OUTP1 ON")
+    g.write("SOUR1:APPL:DC DEF,DEF,3")  # APPLy also switches the output on
     g.sync()
     assert sim.output_voltage(0.0) == pytest.approx(6.0)  # 6 kV at the amplifier instead of 3 kV
     g.safe_state()
@@ -125,7 +124,7 @@ def test_a_generator_that_ignores_the_load_command_is_caught_before_any_level(si
 def test_simulator_limits_clip_and_the_driver_sees_the_conflict(sim_gen):
     sim, g = sim_gen
     g.prepare(0.0, 6.0)
-    g.write("SOUR1:APPL:DC DEF,DEF,8")  # bypassing the driver's own check
+    g.write("SOUR1:VOLT:OFFS 8")  # bypassing the driver's own check
     with pytest.raises(DeviceError, match="Settings conflict"):
         g.check_errors("test")
     assert sim.ch[1].offset == pytest.approx(6.0)
@@ -157,13 +156,22 @@ def test_arbitrary_staircase_plays_once_and_rests_at_zero():
         sim.close()
 
 
-def test_sine_and_burst_rest_level(sim_gen):
+def test_sine_is_set_up_with_the_output_off_and_the_burst_rests_at_zero(sim_gen):
     sim, g = sim_gen
     g.prepare(0.0, 6.0)
-    g.sine(20.0, 0.0, 6.0)
+    g.set_dc(0.0)
     g.output(True)
-    v = [sim.output_voltage(k / 400) for k in range(40)]
-    assert max(v) == pytest.approx(6.0, abs=1e-6) and min(v) == pytest.approx(0.0, abs=1e-6)
+    g.sine(20.0, 0.0, 6.0)
+    assert not sim.ch[1].output  # reconfiguring never plays a waveform on an open output
+    g.burst(3, phase_deg=-90.0)
+    g.output(True)
+    assert sim.output_voltage(0.0) == pytest.approx(0.0, abs=1e-9)  # armed: resting at the low level
+    assert not any("APPL" in c for c in sim.log)
+    sim.clock = lambda: 1.0
+    g.trigger()
+    v = [sim.output_voltage(1.0 + k / 400) for k in range(80)]
+    assert max(v) == pytest.approx(6.0, abs=1e-3) and min(v) == pytest.approx(0.0, abs=1e-6)
+    assert sim.output_voltage(1.0 + 3 / 20 + 0.01) == pytest.approx(0.0, abs=1e-9)  # rests at 0 V after
 
 
 def test_safe_state_works_after_the_link_is_gone():

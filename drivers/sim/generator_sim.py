@@ -6,7 +6,8 @@ high-impedance input the real voltage is (R + 50)/R times the programmed one, tw
 voltage limits (a level beyond them is clipped and queues "Settings conflict"; the load cannot be
 changed while limits are on), burst and arbitrary-waveform playback, and the level the output
 rests at afterwards. It leaves out: the output's own rise time and filters, sweep/modulation, and
-every function but DC, SIN and ARB.
+every function but DC, SIN and ARB. Like the instruments, ``APPLy`` switches the output on and a
+new function plays at once on an open output.
 """
 
 from __future__ import annotations
@@ -295,6 +296,7 @@ class GeneratorSimulator:
             else:
                 self._set_levels(c, c.ampl, float(vals[2]) if len(vals) > 2 else 0.0)
             c.trig_source = "IMM"
+            c.output = True  # as on the instruments: APPLy also switches the output on
             return None
         if path == "BURS:STAT":
             c.burst = arg.upper() in ("ON", "1")
