@@ -18,7 +18,10 @@ def _smallest_root_above(coeffs, lower):
     """Smallest real root > lower of a polynomial (coefficients highest first), or None."""
     while coeffs and coeffs[0] == 0:
         coeffs = coeffs[1:]
-    roots = mp.polyroots(coeffs, maxsteps=400, extraprec=200)
+    try:  # mpmath >= 1.4 wants ascending coefficients (descending is deprecated); 1.3 has no asc
+        roots = mp.polyroots(coeffs[::-1], maxsteps=400, extraprec=200, asc=True)
+    except TypeError:
+        roots = mp.polyroots(coeffs, maxsteps=400, extraprec=200)
     real = [mp.re(z) for z in roots if abs(mp.im(z)) < mp.mpf(10) ** -40 * (1 + abs(z))]
     cands = [z for z in real if z > lower]
     return min(cands) if cands else None
