@@ -31,10 +31,26 @@ def open_resource(address: str, backend: str = "@py", timeout_ms: int = 2000):
     return res
 
 
+LOCAL_QUERIES = ("ASRL?*::INSTR", "USB?*::INSTR", "GPIB?*::INSTR")
+
+
 def list_resources(backend: str = "@py") -> list[str]:
+    """Local VISA resources (serial, USB, GPIB). TCPIP instruments are not discovered: that
+    broadcasts on the network (VXI-11, mDNS); give their address in the bench file instead."""
+    import warnings
+
     import pyvisa
 
+    found: list[str] = []
     try:
-        return list(pyvisa.ResourceManager(backend).list_resources())
+        rm = pyvisa.ResourceManager(backend)
     except Exception as exc:  # noqa: BLE001 - discovery must not crash the listing
-        return [f"(VISA discovery failed: {exc})"]
+        return [f"(VISA unavailable: {exc})"]
+    for q in LOCAL_QUERIES:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                found.extend(rm.list_resources(q))
+            except Exception:  # noqa: BLE001 - a bus without support (no USB/GPIB backend) lists nothing
+                continue
+    return sorted(set(found))

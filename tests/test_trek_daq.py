@@ -60,3 +60,23 @@ def test_without_the_nidaqmx_package(monkeypatch):
     assert not ok and "not installed" in why
     with pytest.raises(InstrumentLost, match="pip install"):
         NidaqmxBackend("Dev1")
+
+
+def test_instrument_listing_never_searches_the_network(monkeypatch):
+    import pyvisa
+
+    from drivers.visa import LOCAL_QUERIES, list_resources
+
+    asked = []
+
+    class RM:
+        def __init__(self, backend):
+            pass
+
+        def list_resources(self, query="?*::INSTR"):
+            asked.append(query)
+            return ("ASRL/dev/ttyS0::INSTR",) if query.startswith("ASRL") else ()
+
+    monkeypatch.setattr(pyvisa, "ResourceManager", RM)
+    assert list_resources() == ["ASRL/dev/ttyS0::INSTR"]
+    assert asked == list(LOCAL_QUERIES) and not any(q.startswith(("TCPIP", "?")) for q in asked)

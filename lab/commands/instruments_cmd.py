@@ -17,9 +17,11 @@ def add_parser(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     res = list_resources()
-    print("VISA resources (pyvisa-py):")
-    for r in res or ["(none found; TCPIP sockets are not discoverable: give their address in the bench file)"]:
+    print("VISA resources (pyvisa-py; serial, USB, GPIB):")
+    for r in res or ["(none found)"]:
         print(f"  {r}")
+    print("  (TCPIP instruments are not searched for, which would broadcast on the network: give their address,")
+    print("   e.g. TCPIP0::192.168.1.20::5025::SOCKET, in the bench file)")
     print("serial ports:")
     ports = list(list_ports.comports())
     for p in ports or []:
