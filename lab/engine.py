@@ -133,6 +133,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
             else:
                 rig.start_segment(seg)
             started = clock.now() - t0
+            t_seg = max(t_seg, started)  # the segment runs from its trigger (an upload takes real time)
             monitor.new_segment()
             for ts in seg.sample_times:
                 wait = t0 + t_seg + ts - clock.now()
