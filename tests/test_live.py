@@ -31,5 +31,9 @@ def test_live_window_keeps_up_with_an_hour_of_samples():
         w.on_sample({"time": k * 0.02, "voltage_command": 3000.0, "voltage_monitor": 3000.0,
                      "displacement": 1e-3 * np.sin(k / 100)})
     w.redraw()
-    assert w.samples == 200_000 and w.c_disp.getData()[0].size <= 200_000
+    assert w.samples == 200_000  # every sample kept (the buffers grew as needed)
+    assert w._buf["t"][199_999] == 199_999 * 0.02 and w._buf["disp"][199_999] == np.sin(199_999 / 100)  # mm
+    # what keeps an hour of samples responsive: the curve draws a clipped, downsampled view
+    x, y = w.c_disp.getData()
+    assert 1000 < x.size < 20_000 and x[-1] == 199_999 * 0.02
     w.close()
