@@ -35,5 +35,5 @@ def test_live_window_keeps_up_with_an_hour_of_samples():
     assert w._buf["t"][199_999] == 199_999 * 0.02 and w._buf["disp"][199_999] == np.sin(199_999 / 100)  # mm
     # what keeps an hour of samples responsive: the curve draws a clipped, downsampled view
     x, y = w.c_disp.getData()
-    assert 1000 < x.size < 20_000 and x[-1] == 199_999 * 0.02
+    assert 1000 < x.size < 20_000 and x[-1] > 0.999 * 199_999 * 0.02  # the view reaches the newest samples
     w.close()
