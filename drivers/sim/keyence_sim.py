@@ -120,10 +120,11 @@ class KeyenceSimulator:
         if self.baud:
             target = t_in + (cmd_len + len(reply)) * 10.0 / self.baud + self.latency
             delay = target - time.monotonic()
-            # sleep() overshoots (0.1 ms typically, 1-2 ms at times on a VM): sleep short, spin the rest
-            margin = 2e-3 if delay > 4e-3 else 2e-4
-            if delay > margin + 1e-4:
-                time.sleep(delay - margin)
+            # sleep() overshoots by 0.1 ms typically and by milliseconds at times on a VM (measured:
+            # p99 3.3 ms), which would charge the driver for the simulator's scheduling: sleep only
+            # through long waits (9600 baud), spin through the last 2 ms
+            if delay > 4e-3:
+                time.sleep(delay - 2e-3)
             while time.monotonic() < target:
                 pass
         try:
