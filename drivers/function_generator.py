@@ -78,6 +78,7 @@ class FunctionGenerator:
         self.v_low: float | None = None
         self.v_high: float | None = None
         self._function = "?"
+        self.output_is_on: bool | None = None  # unknown until we set it
 
     # ---- transport ----
     def _call(self, fn, cmd: str):
@@ -163,6 +164,8 @@ class FunctionGenerator:
         self._check_level(volts)
         s = self.dialect.src(self.channel)
         if self._function != "DC":
+            # leaving a burst on an open output would play the waveform continuously: output off first
+            self.output(False)
             self.write(f"{s}BURS:STAT OFF")
             self.write(f"{s}FUNC DC")
             self._function = "DC"
@@ -236,12 +239,14 @@ class FunctionGenerator:
             raise SafetyError("generator: prepare() must come before the output is switched on")
         self.write(f"{self.dialect.outp(self.channel)} {'ON' if on else 'OFF'}")
         self.sync()
+        self.output_is_on = on
 
     def safe_state(self) -> list[str]:
         """Output off and 0 V, from any state; never raises. Returns what could not be done."""
         failed = []
         s, o = self.dialect.src(self.channel), self.dialect.outp(self.channel)
         self._function = "DC"
+        self.output_is_on = False
         for cmd in (f"{o} OFF", f"{s}BURS:STAT OFF", f"{s}FUNC DC", f"{s}VOLT:OFFS 0", f"{o} OFF", "*OPC?"):
             try:
                 if cmd.endswith("?"):

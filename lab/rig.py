@@ -92,9 +92,9 @@ class Rig:
     def set_level(self, volts: float) -> None:
         self._require_armed()
         self.generator.set_dc(self.amplifier.source_volts(volts))
-        if not self.output_on:
+        if not self.generator.output_is_on:  # off at the start, or switched off to change function
             self.generator.output(True)
-            self.output_on = True
+        self.output_on = True
         self.generator.check_errors(f"level {volts:g} V")
 
     def start_segment(self, seg: Segment) -> None:

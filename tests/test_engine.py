@@ -289,3 +289,39 @@ def test_a_protocol_beyond_the_limit_is_refused_before_arming():
     text = HOLD.replace("[1000.0, 2000.0]", "[1000.0, 7000.0]")
     with pytest.raises(ProtocolError, match="hold.voltages: 7000 V exceeds the amplifier limit 6500 V"):
         validate(protocol_from_toml(text), cfg.limits)
+
+
+def test_no_command_ever_leaves_a_continuous_waveform_on_an_open_output(tmp_path):
+    """Replay every command the generator received, one at a time, on a fresh simulator: after
+    none of them may the output be on with a sine or arbitrary waveform playing continuously (a
+    new function plays at once on an open output; a burst switched off plays continuously)."""
+    from drivers.sim.generator_sim import GeneratorSimulator
+
+    text = """
+[protocol]
+kind = "sinusoid"
+name = "two frequencies with rests"
+[drive]
+low_voltage = 0.0
+high_voltage = 5000.0
+frequencies = [10.0, 20.0]
+cycles = 4
+settle_time = 0.1
+rest_time = 0.3
+sample_rate = 200.0
+[stop]
+laser_invalid_streak = 100000
+"""
+    seen = {}
+    res, _ = execute(tmp_path, text, cfg=bench(breakdown_voltage=1e9), patch=lambda rig: seen.setdefault("sim", rig.sim))
+    assert res.status == "completed", res.reason
+    log = list(seen["sim"].generator.log)
+    assert any("FUNC SIN" in c for c in log) and any("FUNC DC" in c for c in log)
+    replay = GeneratorSimulator(clock=lambda: 0.0)
+    try:
+        for cmd in log:
+            replay.handle(cmd)
+            c = replay.ch[1]
+            assert not (c.output and c.func in ("SIN", "ARB") and not c.burst), f"continuous waveform after {cmd!r}"
+    finally:
+        replay.close()

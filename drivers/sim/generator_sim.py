@@ -133,7 +133,10 @@ class GeneratorSimulator:
         self.close()
 
     def _accept(self) -> None:
-        self._srv.settimeout(0.1)
+        try:
+            self._srv.settimeout(0.1)
+        except OSError:  # closed before this thread started
+            return
         while not self._stop.is_set():
             try:
                 conn, _ = self._srv.accept()
