@@ -184,3 +184,12 @@ def test_cli_run_and_inspect(tmp_path):
     junk.write_bytes(b"not hdf5 at all")
     r = lab("inspect", str(junk))
     assert r.returncode == 2 and "not an HDF5 file" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_written_schema_is_the_one_the_code_uses():
+    from lab.schema import SAMPLES, markdown
+
+    doc = (ROOT / "docs" / "hdf5_schema.md").read_text(encoding="utf-8")
+    assert doc == markdown(), "docs/hdf5_schema.md is stale: python -m lab.schema > docs/hdf5_schema.md"
+    for f in SAMPLES:
+        assert f"| `{f.name}` | {f.units or '–'} |" in doc
