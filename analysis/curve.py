@@ -107,7 +107,10 @@ def analyse(a: Actuator, voltages=()) -> Analysis:
 
 
 def equilibrium_states(a: Actuator, voltages) -> dict[str, np.ndarray]:
-    """Full state at each voltage: λ, angle, charge (C), true field (V/m), film stresses (Pa).
+    """Full state at each voltage: λ, angle, charges (C), true field (V/m), film stresses (Pa).
+
+    ``charge_layer1`` is the paper's Q (one electrode of the first active layer); ``charge`` is the
+    total over the N active layers, Q·S1, what the amplifier delivers.
 
     NaN where the voltage is at or beyond failure.
     """
@@ -122,5 +125,6 @@ def equilibrium_states(a: Actuator, voltages) -> dict[str, np.ndarray]:
     eps_E2 = D2 / (lam**2 * l2**2)  # ε E² / μ
     s1 = a.shear_modulus * (lam**2 - lam**-2 * l2**-2 - eps_E2)
     s2 = a.shear_modulus * (l2**2 - lam**-2 * l2**-2 - eps_E2)
-    return {"lambda": lam, "angle": res.angle, "charge": Q, "field": field, "stress_long": s1,
+    return {"lambda": lam, "angle": res.angle, "charge_layer1": Q, "charge": Q * a.S1, "field": field,
+            "stress_long": s1,
             "stress_circ": s2}

@@ -26,6 +26,7 @@ class PrestretchMap:
     lam1p: np.ndarray  # (n,)
     lam2p: np.ndarray  # (m,)
     result: SweepResult  # arrays of shape (m, n): rows λ2p, columns λ1p
+    base: Actuator  # the design the map varies
 
     def loss_of_tension(self) -> np.ndarray:
         return np.isin(self.result.mode, LT_MODES)
@@ -44,21 +45,16 @@ class PrestretchMap:
     def minimum_equal_prestretch(self) -> float:
         """The smallest λ with λ1p = λ2p = λ that avoids loss of tension (the paper quotes 1.3 × 1.9
         as a non-equal pair for its parameters)."""
-        a = self.base
         lam = np.linspace(max(self.lam1p[0], self.lam2p[0]), min(self.lam1p[-1], self.lam2p[-1]), 2001)
-        r = sweep(a, prestretch_long=lam, prestretch_circ=lam)
+        r = sweep(self.base, prestretch_long=lam, prestretch_circ=lam)
         ok = ~np.isin(r.mode, LT_MODES)
         return float(lam[np.argmax(ok)]) if ok.any() else float("nan")
-
-    base: Actuator | None = None
 
 
 def prestretch_map(base: Actuator, lam1p=np.linspace(1.0, 5.0, 161), lam2p=np.linspace(1.0, 5.0, 161)) -> PrestretchMap:
     L1, L2 = np.meshgrid(np.asarray(lam1p, float), np.asarray(lam2p, float))
-    pm = PrestretchMap(np.asarray(lam1p, float), np.asarray(lam2p, float),
-                       sweep(base, prestretch_long=L1, prestretch_circ=L2))
-    pm.base = base
-    return pm
+    return PrestretchMap(np.asarray(lam1p, float), np.asarray(lam2p, float),
+                         sweep(base, prestretch_long=L1, prestretch_circ=L2), base)
 
 
 SWEEPS = {

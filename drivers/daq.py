@@ -2,7 +2,7 @@
 
 :class:`DaqBackend` is the seam: :class:`NidaqmxBackend` on NI hardware (optional ``nidaqmx``
 package, which imports without the NI driver; a task then raises DaqNotFoundError, reported here
-as a clear InstrumentLost), and ``drivers.sim.daq_sim.SimulatedDaq`` on the simulated bench.
+as a clear InstrumentLost), and ``drivers.sim.bench.SimulatedDaq`` on the simulated bench.
 Synchronisation follows NI's ai_ao_sync example: both tasks on one sample clock, AO started on
 ``ai/StartTrigger``, AO written without auto-start, AO started before AI.
 """

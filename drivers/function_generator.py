@@ -146,11 +146,13 @@ class FunctionGenerator:
             self.write(f"{d.src(ch)}VOLT:LIM:HIGH {v_high:.17g}")
             self.write(f"{d.src(ch)}VOLT:LIM:LOW {v_low:.17g}")
             self.write(f"{d.src(ch)}VOLT:LIM:STAT ON")
+        self.write(f"{d.src(ch)}BURS:STAT OFF")  # a unit left in burst mode would refuse FUNC DC
         self.write(f"{d.src(ch)}FUNC DC")
         self.write(f"{d.src(ch)}VOLT:OFFS 0")
         self.check_errors("prepare")
         self.v_low, self.v_high = v_low, v_high
         self._function = "DC"
+        self.output_is_on = False
 
     def _check_level(self, *volts: float) -> None:
         if self.v_low is None or self.v_high is None:
@@ -198,7 +200,7 @@ class FunctionGenerator:
         self.write(f"{s}BURS:PHAS {phase_deg:.6g}")
         self.write(f"{self.dialect.colon}TRIG{self.channel if self.dialect.channels > 1 else ''}:SOUR BUS")
         self.write(f"{s}BURS:STAT ON")
-        self.sync()
+        self.check_errors("burst")  # also waits until the burst is armed
 
     def upload_arb(self, name: str, volts: np.ndarray, sample_rate: float) -> None:
         """Load a waveform (in source volts) that starts and ends at 0 V, played as one burst.

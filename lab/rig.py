@@ -41,7 +41,6 @@ class Rig:
         self.sim: SimulatedBench | None = None
         self._watchdog = None
         self.armed = False
-        self.output_on = False
         if cfg.kind == "simulated":
             self.clock = clock or (VirtualClock() if cfg.clock == "virtual" else RealClock())
             settings = SimSettings(actuator=cfg.actuator, amplifier=cfg.amplifier, faults=cfg.faults,
@@ -94,13 +93,11 @@ class Rig:
         self.generator.set_dc(self.amplifier.source_volts(volts))
         if not self.generator.output_is_on:  # off at the start, or switched off to change function
             self.generator.output(True)
-        self.output_on = True
         self.generator.check_errors(f"level {volts:g} V")
 
     def start_segment(self, seg: Segment) -> None:
         """Start a hardware-timed segment (waveform or sine burst); it ends at its start level by itself."""
-        self._require_armed()
-        self.output_on = False  # the driver switches the output off while it reconfigures
+        self._require_armed()  # the driver switches the output off while it reconfigures
         if seg.kind == "waveform":
             self.generator.upload_arb("RUN", self.amplifier.source_volts(seg.wave), seg.wave_rate)
         elif seg.kind == "sine":
@@ -110,7 +107,6 @@ class Rig:
         else:
             raise ValueError(seg.kind)
         self.generator.output(True)  # armed: the burst rests at its start level (0 V) until triggered
-        self.output_on = True
         self.generator.trigger()
 
     def read(self) -> Reading:
@@ -141,7 +137,6 @@ class Rig:
                     self.generator = fresh
             except Exception as exc:  # noqa: BLE001
                 failed.append(f"reconnect failed: {exc}")
-        self.output_on = False
         if self.sim is not None:
             self.sim.daq_stop()
         if self._watchdog is not None and not failed:
@@ -150,7 +145,8 @@ class Rig:
         return failed
 
     def close(self) -> None:
-        for closer in (getattr(getattr(self, "laser", None), "port", None), self.sim):
+        gen = getattr(self, "generator", None)
+        for closer in (getattr(getattr(self, "laser", None), "port", None), getattr(gen, "res", None), self.sim):
             try:
                 if closer is not None:
                     closer.close()

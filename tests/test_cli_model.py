@@ -8,7 +8,6 @@ import sys
 
 import pytest
 
-from analysis.actuator import TABLE1
 from analysis.curve import analyse
 from tests.model_cases import CASES
 

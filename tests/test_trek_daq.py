@@ -80,3 +80,12 @@ def test_instrument_listing_never_searches_the_network(monkeypatch):
     monkeypatch.setattr(pyvisa, "ResourceManager", RM)
     assert list_resources() == ["ASRL/dev/ttyS0::INSTR"]
     assert asked == list(LOCAL_QUERIES) and not any(q.startswith(("TCPIP", "?")) for q in asked)
+
+
+def test_total_charge_is_capacitance_times_voltage():
+    """The model's charge (eqs. 21-22) and the capacitance the current checks use agree: Q = C·Φ."""
+    from analysis.curve import equilibrium_states
+
+    volts = np.array([1000.0, 3000.0, 5000.0])
+    s = equilibrium_states(CONSISTENT, volts)
+    assert np.allclose(s["charge"], capacitance(CONSISTENT, s["lambda"]) * volts, rtol=1e-12)

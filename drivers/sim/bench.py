@@ -225,11 +225,6 @@ class SimulatedBench:
         v = self.s.laser_offset + d + self.rng.gauss(0, self.s.laser_noise)
         return v, v
 
-    def reset_actuator(self) -> None:
-        """A fresh actuator (for tests): not broken, amplifier not tripped."""
-        with self._lock:
-            self.broken = self.tripped = False
-
 
 class SimulatedDaq:
     """The DAQ backend on the simulated bench: AO drives the amplifier, AI samples its monitors."""

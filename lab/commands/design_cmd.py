@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.actuator import TABLE1, load_actuator
-from analysis.design import LT_MODES, SWEEPS, parameter_sweep, prestretch_map
+from analysis.design import SWEEPS, parameter_sweep, prestretch_map
 from analysis.figures import prestretch_figure, sweep_figures
 from analysis.model import MODES
 

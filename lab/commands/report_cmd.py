@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
-import numpy as np
 
 from analysis.crawler import crawl_speeds
 from analysis.figures import crawler_figure, fit_figure
