@@ -8,15 +8,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from .actuator import Actuator
+from .curve_kernel import analyse_curve
 from .model import MODES, Design, Equilibrium
 
 
-@dataclass(frozen=True)
-class ModeState:
+class ModeState(NamedTuple):
     """Where a failure criterion is first met: voltage (V), stretch λ1b, bending angle (rad)."""
 
     voltage: float
@@ -60,13 +61,15 @@ class Analysis:
         }
 
 
-def validity_warnings(a: Actuator, eq: Equilibrium) -> list[str]:
-    """Plain statements of where the description is not physically consistent (computed anyway)."""
+def validity_warnings(a: Actuator, lam1i: float, u: float, v: float) -> list[str]:
+    """Plain statements of where the description is not physically consistent (computed anyway).
+
+    ``u`` = λ1i − λ2p^-1/2 and ``v`` = λ1p/λs − λ1i are the initial deformation's margins.
+    """
     out = []
-    lam1i = float(eq.lam1i[0])
     La = lam1i * a.L1
-    if eq.u[0] <= 0:
-        out.append(f"film slack: lambda_1i = {lam1i:.6g} <= prestretch_circ^-1/2 = {float(eq.lam0[0]):.6g}; "
+    if u <= 0:
+        out.append(f"film slack: lambda_1i = {lam1i:.6g} <= prestretch_circ^-1/2 = {a.prestretch_circ ** -0.5:.6g}; "
                    "the film has no tension at 0 V (loss of tension at 0 V)")
     solid = a.coils * a.wire_diameter
     if La <= solid:
@@ -75,7 +78,7 @@ def validity_warnings(a: Actuator, eq: Equilibrium) -> list[str]:
     if La < a.spring_free_length / 2:
         out.append(f"spring compressed below half its free length: {La * 1e3:.4g} mm < "
                    f"{a.spring_free_length * 500:.4g} mm (the paper's plasticity warning)")
-    if eq.v[0] <= 0:
+    if v <= 0:
         out.append(f"no room to bend: lambda_1i = {lam1i:.6g} >= prestretch_long/precompression = "
                    f"{a.lambda_free:.6g}; the actuator fails at 0 V")
     elif a.stretch_limit <= lam1i:
@@ -85,25 +88,21 @@ def validity_warnings(a: Actuator, eq: Equilibrium) -> list[str]:
 
 def analyse(a: Actuator, voltages=()) -> Analysis:
     """Initial deformation, every failure mode, the failure state and the curve at ``voltages`` (V)."""
-    V = np.asarray(voltages, dtype=float).reshape(-1)
-    if V.size and not np.all(np.isfinite(V)):
+    V = np.ascontiguousarray(voltages, dtype=float).reshape(-1)
+    d_modes, phi_modes, delta = np.empty(len(MODES)), np.empty(len(MODES)), np.empty(V.size)
+    vscale, scale = a.voltage_scale, a.angle_scale
+    lam1i, u, v, _, mode_i, _, _ = analyse_curve(
+        a.S0, a.S1, a.alpha_k, a.alpha_B, a.prestretch_circ, a.lambda_free, a.stretch_limit,
+        a.breakdown_field_tilde, vscale, V, d_modes, phi_modes, delta)
+    if mode_i < 0:
         raise ValueError("voltages: every voltage must be finite")
-    eq = Equilibrium(Design.from_actuator(a))
-    deltas = eq.mode_deltas()
-    mode_i, d_fail = eq.failure()
-    scale = a.angle_scale
-    lam1i = float(eq.lam1i[0])
-
-    d_modes = np.array([deltas[m][0] for m in MODES])
-    v_modes = eq.voltage(np.nan_to_num(d_modes), np.zeros(len(MODES), dtype=int))
-    modes = {m: (None if np.isnan(dm) else ModeState(float(vm), lam1i + float(dm), float(dm) * scale))
-             for m, dm, vm in zip(MODES, d_modes, v_modes)}
-    failure_mode = MODES[int(mode_i[0])]
+    modes = {m: (None if dm != dm else ModeState(pm * vscale, lam1i + dm, dm * scale))
+             for m, dm, pm in zip(MODES, d_modes.tolist(), phi_modes.tolist())}
+    failure_mode = MODES[mode_i]
     fail = modes[failure_mode]
     assert fail is not None
-    delta = eq.delta_at_voltage(V, float(d_fail[0])) if V.size else np.empty(0)
     return Analysis(a, lam1i, lam1i * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes,
-                    V, lam1i + delta, delta * scale, validity_warnings(a, eq))
+                    V, lam1i + delta, delta * scale, validity_warnings(a, lam1i, u, v))
 
 
 def equilibrium_states(a: Actuator, voltages) -> dict[str, np.ndarray]:

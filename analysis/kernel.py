@@ -115,51 +115,40 @@ def first_root(l1: float, A: float, c0: float, S1: float, p4: float, p2: float, 
 
 
 @njit(cache=True)
-def solve_designs(S0, S1, ak, aB, lam2p, lf, lm, Ect, out_lam, out_modes):
-    """Per design i: out_lam[i] = (λ1i, u, v, δc); out_modes[i] = δ of EMI, EB, LT1, LT2, STRETCH
+def design_modes(S0, S1, ak, aB, l2, lf, lm, Ect, out_modes):
+    """One design: returns (λ1i, u, v, δc) and fills out_modes with δ of EMI, EB, LT1, LT2, STRETCH
     (0: met at 0 V; NaN: not met before the stretch limit)."""
-    for i in range(S0.size):
-        l1, u, v = initial_stretch(S0[i], ak[i], lam2p[i], lf[i])
-        dc = min(lm[i] - l1, v)
-        out_lam[i, 0], out_lam[i, 1], out_lam[i, 2], out_lam[i, 3] = l1, u, v, dc
-        l2 = lam2p[i]
-        l0 = l2 ** -0.5
-        A = S0[i] + 0.5 * ak[i] + aB[i]
-        c0 = S0[i] / (l2 * l2)
-        # EMI (eq. 26): f′λ − f = 4 c0 λ⁻³ − b, met from λ = (4 c0 / b)^(1/3) on when b > 0
-        b = 0.5 * ak[i] * (l1 - 2.0 * lf[i]) - aB[i] * l1
-        emi = math.nan
-        if b > 0.0:
-            lam_emi = (4.0 * c0 / b) ** (1.0 / 3.0)
-            emi = 0.0 if lam_emi <= l1 else lam_emi - l1
-            if emi > max(dc, 0.0):
-                emi = math.nan
-        m1 = u * (l1 + l0) * (l1 * l1 + l0 * l0)  # λ1i⁴ − λ2p⁻²
-        s = math.expm1(1.5 * math.log1p(l2 - 1.0)) + u * l2 * l2  # λ1i λ2p² − 1
-        m2 = s * (l1 * l2 * l2 + 1.0) / (l2 * l2)  # (λ1i² λ2p⁴ − 1)/λ2p²
-        E2 = Ect[i] * Ect[i]
-        out_modes[i, 0] = emi
-        out_modes[i, 1] = first_root(l1, A, c0, S1[i], 0.0, E2, E2 * l1 * l1, dc)
-        out_modes[i, 2] = first_root(l1, A, c0, S1[i], 1.0, 0.0, m1, dc)
-        out_modes[i, 3] = first_root(l1, A, c0, S1[i], 0.0, l2 * l2, m2, dc)
-        out_modes[i, 4] = 0.0 if dc <= 0.0 else dc
+    l1, u, v = initial_stretch(S0, ak, l2, lf)
+    dc = min(lm - l1, v)
+    l0 = l2 ** -0.5
+    A = S0 + 0.5 * ak + aB
+    c0 = S0 / (l2 * l2)
+    # EMI (eq. 26): f′λ − f = 4 c0 λ⁻³ − b, met from λ = (4 c0 / b)^(1/3) on when b > 0
+    b = 0.5 * ak * (l1 - 2.0 * lf) - aB * l1
+    emi = math.nan
+    if b > 0.0:
+        lam_emi = (4.0 * c0 / b) ** (1.0 / 3.0)
+        emi = 0.0 if lam_emi <= l1 else lam_emi - l1
+        if emi > max(dc, 0.0):
+            emi = math.nan
+    m1 = u * (l1 + l0) * (l1 * l1 + l0 * l0)  # λ1i⁴ − λ2p⁻²
+    s = math.expm1(1.5 * math.log1p(l2 - 1.0)) + u * l2 * l2  # λ1i λ2p² − 1
+    m2 = s * (l1 * l2 * l2 + 1.0) / (l2 * l2)  # (λ1i² λ2p⁴ − 1)/λ2p²
+    E2 = Ect * Ect
+    out_modes[0] = emi
+    out_modes[1] = first_root(l1, A, c0, S1, 0.0, E2, E2 * l1 * l1, dc)
+    out_modes[2] = first_root(l1, A, c0, S1, 1.0, 0.0, m1, dc)
+    out_modes[3] = first_root(l1, A, c0, S1, 0.0, l2 * l2, m2, dc)
+    out_modes[4] = 0.0 if dc <= 0.0 else dc
+    return l1, u, v, dc
 
 
 @njit(cache=True)
-def invert(l1, A, c0, S1, lam2p, phi_t, order, d_fail, out):
-    """δ on the stable branch at each dimensionless voltage Φ̃ (the caller blanks |Φ| >= Φ_fail).
-
-    Voltages are visited in increasing order (``order``), each root starting from the last one:
-    δ rises with Φ̃ below failure, so the last root is a valid lower end of the next bracket.
-    """
-    prev = 0.0
-    for k in range(order.size):
-        j = order[k]
-        p4 = phi_t[j] * phi_t[j] * lam2p * lam2p
-        d = first_root(l1, A, c0, S1, p4, 0.0, p4 * l1 ** 4, d_fail, prev, False)
-        out[j] = d
-        if d == d:  # not NaN
-            prev = d
+def solve_designs(S0, S1, ak, aB, lam2p, lf, lm, Ect, out_lam, out_modes):
+    """Per design i: out_lam[i] = (λ1i, u, v, δc); out_modes[i] as in :func:`design_modes`."""
+    for i in range(S0.size):
+        l1, u, v, dc = design_modes(S0[i], S1[i], ak[i], aB[i], lam2p[i], lf[i], lm[i], Ect[i], out_modes[i])
+        out_lam[i, 0], out_lam[i, 1], out_lam[i, 2], out_lam[i, 3] = l1, u, v, dc
 
 
 @njit(cache=True)

@@ -2,8 +2,9 @@
 
 :class:`Design` holds the dimensionless inputs as 1-D arrays; :class:`Equilibrium` solves the
 initial deformation and every failure criterion of each design (compiled in analysis.kernel) and
-exposes the equilibrium curve, explicit in δ = λ − λ1i. One code path serves a single actuator,
-a 1000-point curve and a million-design sweep, so they agree to the last digit.
+exposes the equilibrium curve, explicit in δ = λ − λ1i. The failure analysis is one compiled
+function (kernel.design_modes) for a single actuator and a million-design sweep, so they agree to
+the last digit; one actuator's voltage → state curve is solved in analysis.curve_kernel.
 """
 
 from __future__ import annotations
@@ -99,18 +100,6 @@ class Equilibrium:
         """D² = f λ³ λ2p² / S1 (dimensionless charge squared) at λ = λ1i + δ."""
         lam = self.lam1i + delta
         return self.phi_tilde_sq(delta) * lam**4 * self.d.lam2p**4
-
-    def delta_at_voltage(self, voltage, delta_fail: float, i: int = 0) -> np.ndarray:
-        """δ on the stable branch of design ``i`` at each voltage; NaN at or beyond failure."""
-        V = np.abs(_arr(voltage))
-        d = self.d
-        v_fail = float(self.voltage(np.array([delta_fail]), np.array([i]))[0]) if delta_fail > 0 else 0.0
-        out = np.empty(V.size)
-        phi_t = np.ascontiguousarray(V / d.voltage_scale[i])
-        kernel.invert(self.lam1i[i], self.A[i], self.c0[i], d.S1[i], d.lam2p[i], phi_t,
-                      np.argsort(phi_t, kind="stable"), float(delta_fail), out)
-        out[V >= v_fail] = np.nan
-        return out
 
 
 def emi_stretch(eq: Equilibrium) -> np.ndarray:

@@ -130,7 +130,7 @@ def main() -> None:
     rows = []
     for name, fn, rep in (("naive fsolve per voltage (eqs 21-22)", naive_fsolve, 3),
                           ("numpy.roots per voltage (quartics)", numpy_roots, 2),
-                          ("project (bracketed Newton in δ)", project, 20)):
+                          ("project (Hermite + Newton in δ)", project, 20)):
         t, out = timed(fn, a, grids["linear"], repeat=rep)
         e_lin = worst_error(*out, ref, refs["linear"], ref_fail)
         e_log = worst_error(*fn(a, grids["log from 1 mV"]), ref, refs["log from 1 mV"], ref_fail)
