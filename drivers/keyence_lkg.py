@@ -15,6 +15,7 @@ One edit to that table corrects a command.
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import time
@@ -103,10 +104,17 @@ class SerialPort(Protocol):
 class KeyenceLKG:
     """Driver for one LK-G3000 controller on a given serial port."""
 
-    def __init__(self, port: SerialPort, unit: float = 1e-3, timeout: float = 0.2):
+    SPIN_LEAD = 300e-6  # busy-wait this long before a reply is due (select wakes ~50 µs late, at times ms)
+
+    def __init__(self, port: SerialPort, unit: float = 1e-3, timeout: float = 0.2, low_latency: bool = False):
+        """``low_latency``: sleep until shortly before a reply is due (from the port's baud rate),
+        then busy-wait for it. It costs CPU and, with another Python thread waiting for the GIL,
+        that thread's latency: use it when the controller is its own device (real hardware, or a
+        simulator in another process)."""
         self.port = port
         self.unit = unit
         self.timeout = timeout
+        self.low_latency = low_latency
         self._buf = bytearray()
         self.resyncs = 0
         # set once: on pyserial, assigning a timeout reconfigures the port (a tcsetattr per read)
@@ -122,24 +130,37 @@ class KeyenceLKG:
             return None
         return fd if isinstance(fd, int) and fd >= 0 else None
 
+    def _wire_time(self, n_bytes: int) -> float:
+        """Seconds n_bytes take on the line (10 bits a byte), 0 if the port does not say its baud."""
+        baud = getattr(self.port, "baudrate", None)
+        return n_bytes * 10.0 / baud if isinstance(baud, (int, float)) and baud > 0 else 0.0
+
     # ---- framing ----
-    def _read_line(self) -> bytes:
-        deadline = time.monotonic() + self.timeout
+    def _read_line(self, due: float = 0.0) -> bytes:
+        """One CR-terminated reply; ``due`` is when its last byte is expected (monotonic s)."""
+        now = time.monotonic()
+        deadline = now + self.timeout
+        spin_from = due - self.SPIN_LEAD if (self.low_latency and self._fd is not None and due > 0) else math.inf
+        spin_until = max(due, now) + 2e-3
         while True:
             i = self._buf.find(CR)
             if i >= 0:
                 line = bytes(self._buf[:i])
                 del self._buf[: i + 1]
                 return line
-            remaining = deadline - time.monotonic()
+            now = time.monotonic()
+            remaining = deadline - now
             if remaining <= 0:
                 partial = bytes(self._buf)
                 self._resync()
                 raise InstrumentTimeout(f"LK-G: no complete reply within {self.timeout:.3g} s"
                                         + (f" (partial {partial!r} discarded)" if partial else ""))
             try:
-                if self._fd is not None:
-                    ready, _, _ = select.select([self._fd], [], [], min(remaining, 0.02))
+                if self._fd is not None and spin_from <= now <= spin_until:
+                    chunk = self._read_nowait()
+                elif self._fd is not None:
+                    wait = min(remaining, 0.02, spin_from - now if now < spin_from else 0.02)
+                    ready, _, _ = select.select([self._fd], [], [], wait)
                     chunk = os.read(self._fd, 4096) if ready else b""
                     if ready and not chunk:
                         raise OSError("end of file on the serial device")
@@ -150,6 +171,14 @@ class KeyenceLKG:
                 raise InstrumentLost(f"LK-G: serial link lost ({exc})") from exc
             if chunk:
                 self._buf += chunk
+
+    def _read_nowait(self) -> bytes:
+        """Whatever has arrived, b"" if nothing: pyserial's descriptor is non-blocking, and a tty
+        in raw mode (VMIN = VTIME = 0) returns 0 bytes when empty. A lost device raises EIO."""
+        try:
+            return os.read(self._fd, 4096)
+        except BlockingIOError:
+            return b""
 
     def _resync(self) -> None:
         """Drop partial and late bytes so the next reply cannot be a stale one."""
@@ -164,9 +193,13 @@ class KeyenceLKG:
         except (OSError, ValueError, TypeError, AttributeError) as exc:
             raise InstrumentLost(f"LK-G: serial link lost ({exc})") from exc
 
-    def query(self, command: str) -> list[str]:
-        """Send one command, return the reply's fields after the echoed header."""
+    def query(self, command: str, reply_bytes: int = 0) -> list[str]:
+        """Send one command, return the reply's fields after the echoed header.
+
+        ``reply_bytes``, the reply's expected length, tells low-latency mode when it is due.
+        """
         data = command.encode("ascii") + CR
+        due = time.monotonic() + self._wire_time(len(data) + reply_bytes) if reply_bytes else 0.0
         try:
             if self._fd is not None:
                 while data:  # pyserial's write() adds a select and a loop per call: go direct
@@ -175,7 +208,7 @@ class KeyenceLKG:
                 self.port.write(data)
         except (OSError, ValueError, TypeError, AttributeError) as exc:
             raise InstrumentLost(f"LK-G: serial link lost ({exc})") from exc
-        raw = self._read_line()
+        raw = self._read_line(due)
         try:
             reply = raw.decode("ascii")
         except UnicodeDecodeError:
@@ -195,14 +228,14 @@ class KeyenceLKG:
     def read(self, output: int = 1) -> LaserReading:
         """One reading of output 1 or 2."""
         key = {1: "read_out1", 2: "read_out2"}[output]
-        fields = self.query(COMMANDS[key].text)
+        fields = self.query(COMMANDS[key].text, 12)  # "M1," + 8 + CR
         if len(fields) != 1:
             self._resync()
             raise GarbledReply(f"LK-G: expected one value, got {fields!r}")
         return parse_value(fields[0], self.unit)
 
     def read_both(self) -> tuple[LaserReading, LaserReading]:
-        fields = self.query(COMMANDS["read_both"].text)
+        fields = self.query(COMMANDS["read_both"].text, 21)  # "M0," + 8 + "," + 8 + CR
         if len(fields) != 2:
             self._resync()
             raise GarbledReply(f"LK-G: expected two values, got {fields!r}")

@@ -108,6 +108,8 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     laser.setdefault("baud", 115200)
     laser["unit"] = _num(laser, "laser", "unit", 1e-3, lo=0, lo_open=True)
     laser["full_scale"] = _num(laser, "laser", "full_scale", 0.04, lo=0, lo_open=True)
+    if not isinstance(laser.setdefault("low_latency", False), bool):
+        raise BenchError(f"{source}: laser.low_latency must be true or false")
     if laser.setdefault("surface", "active") not in ("active", "inactive"):
         raise BenchError(f"{source}: laser.surface must be \"active\" or \"inactive\"")
     if kind == "hardware" and not isinstance(laser.get("port"), str):

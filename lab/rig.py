@@ -59,7 +59,8 @@ class Rig:
         try:
             self.generator = FunctionGenerator(open_resource(address), channel=int(cfg.source["channel"]))
             self.laser = KeyenceLKG(open_port(port, cfg.laser["baud"], parity=cfg.laser.get("parity", "none"),
-                                              stopbits=cfg.laser.get("stopbits", 1)), unit=cfg.laser["unit"])
+                                              stopbits=cfg.laser.get("stopbits", 1)), unit=cfg.laser["unit"],
+                                    low_latency=cfg.laser["low_latency"])
         except BaseException:
             self.close()
             raise

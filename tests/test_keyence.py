@@ -100,13 +100,14 @@ def test_format_round_trips_through_the_parser():
 
 # ---------- the unchanged driver against the pty simulator ----------
 
-def _pair(values=(1e-3, -2e-3), **kw):
+def _pair(values=(1e-3, -2e-3), low_latency=False, **kw):
     sim = KeyenceSimulator(lambda: values, **kw)
-    return sim, KeyenceLKG(open_port(sim.port, 115200), timeout=0.1)
+    return sim, KeyenceLKG(open_port(sim.port, 115200), timeout=0.1, low_latency=low_latency)
 
 
-def test_simulator_dialogue_and_modes():
-    sim, d = _pair()
+@pytest.mark.parametrize("low_latency", [False, True])
+def test_simulator_dialogue_and_modes(low_latency):
+    sim, d = _pair(low_latency=low_latency)
     try:
         assert d.read().value == pytest.approx(1e-3)
         assert d.read(2).value == pytest.approx(-2e-3)
@@ -123,8 +124,9 @@ def test_simulator_dialogue_and_modes():
         sim.close()
 
 
-def test_simulator_garbled_and_dropped_bytes_are_survived():
-    sim, d = _pair(faults=Faults(serial_garble_rate=0.3, serial_drop_rate=0.2), seed=3)
+@pytest.mark.parametrize("low_latency", [False, True])
+def test_simulator_garbled_and_dropped_bytes_are_survived(low_latency):
+    sim, d = _pair(faults=Faults(serial_garble_rate=0.3, serial_drop_rate=0.2), seed=3, low_latency=low_latency)
     kinds = {"ok": 0, "garbled": 0, "timeout": 0}
     try:
         for _ in range(150):
@@ -141,15 +143,16 @@ def test_simulator_garbled_and_dropped_bytes_are_survived():
     assert all(v > 0 for v in kinds.values()), kinds
 
 
-def test_simulator_timeouts_and_disconnect():
-    sim, d = _pair(faults=Faults(serial_timeout_rate=1.0))
+@pytest.mark.parametrize("low_latency", [False, True])
+def test_simulator_timeouts_and_disconnect(low_latency):
+    sim, d = _pair(faults=Faults(serial_timeout_rate=1.0), low_latency=low_latency)
     try:
         with pytest.raises(InstrumentTimeout):
             d.read()
     finally:
         sim.close()
     t = {"now": 0.0}
-    sim, d = _pair(faults=Faults(laser_disconnect_at=1.0), clock=lambda: t["now"])
+    sim, d = _pair(faults=Faults(laser_disconnect_at=1.0), clock=lambda: t["now"], low_latency=low_latency)
     try:
         assert d.read().ok
         t["now"] = 2.0
@@ -157,6 +160,20 @@ def test_simulator_timeouts_and_disconnect():
         for _ in range(3):  # the device is gone: a typed error every time, never a reading
             with pytest.raises(InstrumentLost, match="serial link lost"):
                 d.read()
+    finally:
+        sim.close()
+
+
+@pytest.mark.parametrize("baud,latency", [(None, 0.0), (115200, 0.0), (115200, 5e-3), (9600, 0.0)])
+def test_low_latency_reads_replies_early_on_time_and_late(baud, latency):
+    """Before the spin window (unpaced), within it (paced), after it (5 ms late), and slow lines."""
+    sim, d = _pair(low_latency=True, baud=baud, latency=latency)
+    try:
+        for _ in range(5):
+            assert d.read().value == pytest.approx(1e-3)
+            a, b = d.read_both()
+            assert (a.value, b.value) == (pytest.approx(1e-3), pytest.approx(-2e-3))
+        assert d.resyncs == 0
     finally:
         sim.close()
 

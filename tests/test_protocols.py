@@ -152,6 +152,10 @@ def test_bench_file_errors():
         bench_from_toml(base.replace('kind = "generator"', 'kind = "daq"'))
     with pytest.raises(BenchError, match="not wired in yet"):
         bench_from_toml(base.replace('[monitors]\nkind = "simulated"', '[monitors]\nkind = "nidaqmx"'))
+    with pytest.raises(BenchError, match="laser.low_latency must be true or false"):
+        bench_from_toml(base.replace("[laser]", '[laser]\nlow_latency = "yes"'))
+    assert bench_from_toml(base.replace("[laser]", "[laser]\nlow_latency = true")).laser["low_latency"] is True
+    assert load_bench().laser["low_latency"] is False
 
 
 def lab(*args, cwd=None):

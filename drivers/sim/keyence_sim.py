@@ -45,19 +45,22 @@ class KeyenceSimulator:
 
     def __init__(self, source: Source, *, baud: int | None = None, decimals: int = 4, unit: float = 1e-3,
                  full_scale: float = 0.04, faults: Faults | None = None, clock: Callable[[], float] | None = None,
-                 latency: float = 0.0, seed: int = 0):
+                 latency: float = 0.0, seed: int = 0, spin: bool = False):
         self.source = source
         self.baud = baud
         self.decimals, self.unit, self.full_scale = decimals, unit, full_scale
         self.faults = faults or Faults()
         self.clock = clock or time.monotonic
         self.latency = latency
+        self.spin = spin
         self.rng = random.Random(seed)
         self.mode = "measure"
         self.commands_served = 0
         self._master, slave = pty.openpty()
         tty.setraw(self._master)
         tty.setraw(slave)
+        if spin:
+            os.set_blocking(self._master, False)
         self.port = os.ttyname(slave)
         self._slave = slave  # kept open so the device persists while no client is attached
         self._stop = threading.Event()
@@ -93,13 +96,12 @@ class KeyenceSimulator:
             if self.faults.laser_disconnect_at is not None and self.clock() >= self.faults.laser_disconnect_at:
                 self._close_fds()  # the client's next read or write fails: the device is gone
                 return
-            r, _, _ = select.select([self._master], [], [], 0.02)
-            if not r:
-                continue
             try:
-                data = os.read(self._master, 4096)
+                data = self._receive()
             except OSError:
                 return
+            if not data:
+                continue
             buf += data
             while (i := buf.find(b"\r")) >= 0:
                 cmd = bytes(buf[:i]).decode("ascii", "replace").strip()
@@ -109,6 +111,25 @@ class KeyenceSimulator:
                 if reply is None:
                     continue
                 self._send(reply, len(cmd) + 1, t_in)
+
+    def _receive(self) -> bytes:
+        """Whatever the client has written, or b"" after a short wait.
+
+        With ``spin`` the simulator busy-waits for bytes, as a controller's own UART sees them at
+        once; then it must run in its own process (it holds a core, and in a thread the GIL).
+        Otherwise it sleeps in select() and wakes tens of µs late, which paced mode charges to
+        the wire.
+        """
+        if self.spin:
+            end = time.monotonic() + 0.02
+            while time.monotonic() < end:
+                try:
+                    return os.read(self._master, 4096)
+                except BlockingIOError:
+                    pass
+            return b""
+        r, _, _ = select.select([self._master], [], [], 0.02)
+        return os.read(self._master, 4096) if r else b""
 
     def _send(self, reply: bytes, cmd_len: int, t_in: float) -> None:
         f = self.faults
