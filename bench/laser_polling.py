@@ -9,7 +9,8 @@ its default mode and in low-latency mode:
 - the median rate over windows of 100 polls, which VM stalls hit only now and then;
 - the share of the run spent in polls 5 ms longer than their wire time (stalls: on this VM they occur inside the
   simulator's own pacing loop too, so they are not the driver's);
-- the median and p90 poll, and the driver's CPU time per poll.
+- the median and p90 poll, and the driver's CPU time per poll;
+- what the machine itself takes: the share of time a lone busy loop loses in gaps over 5 ms.
 
     python bench/laser_polling.py [--polls 4000]
 """
@@ -62,6 +63,19 @@ def measure(baud: int | None, n: int, low_latency: bool) -> tuple[np.ndarray, fl
         p.join(5)
 
 
+def platform_gaps(seconds: float) -> float:
+    """Share of wall time a lone busy loop loses in gaps over 5 ms: what the machine takes away."""
+    end = time.monotonic() + seconds
+    last = now = time.monotonic()
+    lost = 0.0
+    while now < end:
+        now = time.monotonic()
+        if now - last > STALL:
+            lost += now - last
+        last = now
+    return lost / seconds
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--polls", type=int, default=4000)
@@ -80,6 +94,7 @@ def main() -> None:
                   f"{cpu * 1e6:>7.0f}µs")
     dt, cpu = measure(None, 5000, False)
     print(f"unpaced: {1 / dt.mean():.0f} polls/s, driver CPU {cpu * 1e6:.1f} µs a poll")
+    print(f"this machine: a lone busy loop loses {platform_gaps(5.0):.1%} of 5 s in gaps over 5 ms")
 
 
 if __name__ == "__main__":
