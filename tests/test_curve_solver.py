@@ -18,7 +18,8 @@ from tests.model_cases import CASES
 from tests.reference_model import Reference
 from tests.test_model import actuators
 
-AGREE = 1e-14  # two solvers of one equation, each to ~1 ulp; the roots' conditioning adds a little
+AGREE = 1e-12  # two solvers of one equation to ~1 ulp each; near failure the root is worse
+# conditioned (1e-14 apart seen in 1350 random designs); one Newton step too few is up to 7e-8 off
 
 
 def bracketed(a: Actuator, volts: np.ndarray) -> np.ndarray:
