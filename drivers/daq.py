@@ -56,6 +56,7 @@ class NidaqmxBackend:
         self.ao = self.ai = None
         self._ao_channel = ""
         self._ai_n = 0
+        self._rate = 0.0
 
     @property
     def identity(self) -> str:
@@ -75,14 +76,25 @@ class NidaqmxBackend:
         self._ai_n = len(ai_channels)
         self._ao_channel = f"{self.device}/{ao_channel}"
         self.ao.ao_channels.add_ao_voltage_chan(self._ao_channel, min_val=ao_range[0], max_val=ao_range[1])
+        self._rate = float(rate)
         self.ai.timing.cfg_samp_clk_timing(rate, sample_mode=AcquisitionType.CONTINUOUS)
-        self.ao.timing.cfg_samp_clk_timing(rate, sample_mode=AcquisitionType.FINITE)
         self.ao.triggers.start_trigger.cfg_dig_edge_start_trig(f"/{self.device}/ai/StartTrigger")
 
     def write_ao(self, volts) -> None:
+        """Load one hardware-timed waveform; it must end at 0 V, where the output then rests.
+
+        A finite AO task plays exactly ``samps_per_chan`` samples (nidaqmx's default is 1000), so
+        the count is set to the waveform's length here: with the default a longer waveform would
+        stop, and rest, at its 1000th sample, and a shorter one would be replayed up to it.
+        """
+        from nidaqmx.constants import AcquisitionType
+
         v = np.asarray(volts, float)
-        if v.size and (abs(v[-1]) > 1e-9):
-            raise SafetyError("DAQ: the AO waveform must end at 0 V")
+        if v.ndim != 1 or v.size < 2:
+            raise SafetyError("DAQ: the AO waveform must be a 1-D array of at least 2 samples")
+        if not np.all(np.isfinite(v)) or abs(v[-1]) > 1e-9:
+            raise SafetyError("DAQ: the AO waveform must be finite and end at 0 V")
+        self.ao.timing.cfg_samp_clk_timing(self._rate, sample_mode=AcquisitionType.FINITE, samps_per_chan=v.size)
         self.ao.write(v, auto_start=False)
 
     def start(self) -> None:

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from nidaqmx.constants import AcquisitionType
 
 from analysis.electrical import capacitance
 from drivers.daq import NidaqmxBackend, nidaqmx_available
@@ -52,6 +53,58 @@ def test_nidaqmx_installed_without_the_ni_driver_is_a_clear_message():
     assert not ok and "NI-DAQmx driver not found" in why
     with pytest.raises(InstrumentLost, match="DAQ 'Dev1': NI-DAQmx driver not found"):
         NidaqmxBackend("Dev1")
+
+
+@pytest.fixture
+def fake_nidaqmx(monkeypatch):
+    """The real nidaqmx package with its Task and device listing replaced by recording fakes."""
+    import nidaqmx
+    import nidaqmx.system
+
+    from tests.fakes.nidaqmx_tasks import FakeDevice, FakeTask
+
+    dev = FakeDevice()
+    monkeypatch.setattr(nidaqmx, "Task", lambda: FakeTask(dev))
+    monkeypatch.setattr(nidaqmx.system.System, "local",
+                        staticmethod(lambda: type("S", (), {"devices": [type("D", (), {"name": "Dev1"})()]})()))
+    return dev
+
+
+@pytest.mark.parametrize("n", [5000, 400, 1000])
+def test_nidaqmx_waveform_is_played_whole_and_rests_at_0_v(fake_nidaqmx, n):
+    """A finite AO task plays samps_per_chan samples (nidaqmx's default 1000): the backend sets it
+    to the waveform's length, so the output rests at the waveform's last sample, 0 V."""
+    dev = fake_nidaqmx
+    daq = NidaqmxBackend("Dev1")
+    daq.configure("ao0", ["ai0", "ai1"], 10_000.0, (-10.0, 10.0))
+    wave = np.concatenate([np.linspace(0.0, 6.0, n - n // 4), np.linspace(6.0, 0.0, n // 4)])
+    daq.write_ao(wave)
+    daq.start()
+    assert dev.level == 0.0
+    assert ("timing", 10_000.0, AcquisitionType.FINITE, n) in dev.log
+    assert ("write", n, False) in dev.log  # loaded, not started by the write
+    assert ("start_trigger", "/Dev1/ai/StartTrigger") in dev.log
+    starts = [i for i, e in enumerate(dev.log) if e == ("start",)]
+    assert len(starts) == 2  # AO armed on the AI start trigger first, then AI
+
+
+def test_nidaqmx_refuses_waveforms_that_do_not_end_at_0_v(fake_nidaqmx):
+    daq = NidaqmxBackend("Dev1")
+    daq.configure("ao0", ["ai0"], 1000.0, (-10.0, 10.0))
+    for bad in (np.linspace(0, 6, 100), np.array([0.0]), np.array([0.0, np.nan, 0.0]), np.zeros((2, 3))):
+        with pytest.raises(SafetyError, match="AO waveform"):
+            daq.write_ao(bad)
+    assert not any(e[0] == "write" for e in fake_nidaqmx.log)
+
+
+def test_nidaqmx_safe_state_closes_the_tasks_and_writes_0_v_on_demand(fake_nidaqmx):
+    dev = fake_nidaqmx
+    daq = NidaqmxBackend("Dev1")
+    daq.configure("ao0", ["ai0"], 1000.0, (-10.0, 10.0))
+    dev.level = 4.2  # a level left on the line, e.g. by a run that died
+    assert daq.safe_state() == []
+    assert dev.level == 0.0
+    assert all(t.closed for t in dev.tasks)
 
 
 def test_without_the_nidaqmx_package(monkeypatch):

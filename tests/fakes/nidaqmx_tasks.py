@@ -1,0 +1,70 @@
+"""A stand-in for nidaqmx's Task objects that records every call and models what the hardware does
+with them, as the nidaqmx documentation states it.
+
+Modelled: a FINITE analog-output task generates exactly ``samps_per_chan`` samples (default 1000)
+from its buffer, regenerating the buffer when it is shorter, and the output then rests at the last
+sample generated; an on-demand write (no timing) sets the output at once. Enough to check what the
+backend asks of the hardware, not a DAQ simulator.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+from nidaqmx.constants import AcquisitionType
+
+
+class FakeDevice:
+    """One AO line's resting level and the log of every task call."""
+
+    def __init__(self):
+        self.level = 0.0
+        self.log: list[tuple] = []
+        self.tasks: list["FakeTask"] = []
+
+
+class FakeTask:
+    def __init__(self, dev: FakeDevice):
+        self.dev = dev
+        dev.tasks.append(self)
+        self.mode = None
+        self.samps_per_chan = None
+        self.buffer = None
+        self.closed = False
+        log = dev.log
+        self.ai_channels = SimpleNamespace(add_ai_voltage_chan=lambda ch, **kw: log.append(("ai_chan", ch)))
+        self.ao_channels = SimpleNamespace(add_ao_voltage_chan=lambda ch, **kw: log.append(("ao_chan", ch, kw)))
+        self.timing = SimpleNamespace(cfg_samp_clk_timing=self._timing)
+        self.triggers = SimpleNamespace(start_trigger=SimpleNamespace(
+            cfg_dig_edge_start_trig=lambda src: log.append(("start_trigger", src))))
+
+    def _timing(self, rate, source="", active_edge=None, sample_mode=AcquisitionType.FINITE, samps_per_chan=1000):
+        self.dev.log.append(("timing", rate, sample_mode, samps_per_chan))
+        self.mode, self.samps_per_chan = sample_mode, samps_per_chan
+
+    def write(self, data, auto_start=False):
+        self.dev.log.append(("write", np.size(data), auto_start))
+        if self.mode is None:  # on-demand: the output follows at once
+            self.dev.level = float(np.ravel(data)[-1])
+        else:
+            self.buffer = np.asarray(data, float).ravel()
+
+    def start(self):
+        self.dev.log.append(("start",))
+        if self.mode is AcquisitionType.FINITE and self.buffer is not None:
+            played = np.resize(self.buffer, self.samps_per_chan)  # regenerates a shorter buffer
+            self.dev.level = float(played[-1])
+
+    def stop(self):
+        self.dev.log.append(("stop",))
+
+    def close(self):
+        self.closed = True
+        self.dev.log.append(("close",))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
