@@ -9,8 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from analysis.actuator import TABLE1, load_actuator
-from analysis.design import SWEEPS, parameter_sweep, prestretch_map
-from analysis.figures import prestretch_figure, sweep_figures
 from analysis.model import MODES
 
 from ..config import load_bench
@@ -26,6 +24,14 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    # imported here, not with the module: `lab model` need not load matplotlib and SciPy
+    from analysis.design import (
+        SWEEPS,
+        parameter_sweep,
+        prestretch_map,
+    )
+    from analysis.figures import prestretch_figure, sweep_figures
+
     if args.actuator and args.preset:
         raise ValueError("give --actuator or --preset, not both")
     base = TABLE1 if args.preset else (load_actuator(args.actuator) if args.actuator else load_bench().actuator)

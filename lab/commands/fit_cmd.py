@@ -8,11 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.figures import fit_figure
-from analysis.fit import fit_angles
-
-from ..analysis_io import fit_points, write_fit
-
 UNITS = {"shear_modulus": (1e3, "kPa"), "spring_rate": (1.0, "N/m"), "breakdown_field": (1e6, "V/µm"),
          "relative_permittivity": (1.0, ""), "spring_bending_stiffness": (1.0, "N·m²"), "film_thickness": (1e-3, "mm")}
 
@@ -29,6 +24,14 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    # imported here, not with the module: `lab model` need not load matplotlib and SciPy
+    from analysis.figures import (
+        fit_figure,
+    )
+    from analysis.fit import fit_angles
+
+    from ..analysis_io import fit_points, write_fit
+
     free = [x.strip() for x in args.free.split(",") if x.strip()]
     pts = [fit_points(f) for f in args.files]
     V = np.concatenate([p.volts for p in pts])

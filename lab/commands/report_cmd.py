@@ -5,10 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-
 from analysis.crawler import crawl_speeds
-from analysis.figures import crawler_figure, fit_figure
-from analysis.fit import level_means
 from protocols.load import protocol_from_toml
 
 from ..report import run_angles, run_summary_lines
@@ -23,6 +20,10 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    # imported here, not with the module: `lab model` need not load matplotlib and SciPy
+    from analysis.figures import crawler_figure, fit_figure
+    from analysis.fit import level_means
+
     for line in run_summary_lines(args.file):
         print(line)
     with open_run(args.file) as f:
