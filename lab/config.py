@@ -50,6 +50,30 @@ class BenchConfig:
             actuator=self.actuator)
 
 
+def _daq_source(src: dict, kind: str, spec: TrekSpec, limit: float, source: str) -> None:
+    """A DAQ analog output as the source: device and AO line, and an AO range that holds the
+    source range (the limit over the gain) so no level the amplifier allows is clipped."""
+    src.setdefault("channel", "ao0")
+    if not isinstance(src["channel"], str) or not src["channel"].startswith("ao"):
+        raise BenchError(f"{source}: source.channel: a DAQ analog output line such as \"ao0\", got {src['channel']!r}")
+    if kind == "hardware" and not isinstance(src.get("device"), str):
+        raise BenchError(f"{source}: source.device: the NI-DAQmx device name (e.g. \"Dev1\") is needed on a "
+                         "hardware bench")
+    rng = src.setdefault("range", [-10.0, 10.0])
+    if (not isinstance(rng, list) or len(rng) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
+                                                           or not math.isfinite(x) for x in rng) or rng[0] >= rng[1]):
+        raise BenchError(f"{source}: source.range: [low, high] in V, low < high, got {rng!r}")
+    need = limit / spec.gain
+    lo, hi = (0.0, need) if spec.polarity > 0 else (-need, 0.0)
+    if not (rng[0] <= lo and hi <= rng[1]):
+        raise BenchError(f"{source}: source.range {rng} V does not hold the source range [{lo:g}, {hi:g}] V "
+                         "(amplifier.limit_voltage / gain)")
+    src["range"] = [float(rng[0]), float(rng[1])]
+    if "load" in src:
+        raise BenchError(f"{source}: source.load: a DAQ output has no load setting (remove the key)")
+    src["load"] = "INF"  # no 50 Ω setting to get wrong: the line drives the amplifier's input directly
+
+
 def _num(t: dict, where: str, key: str, default=None, lo=None, hi=None, lo_open=False):
     if key not in t:
         if default is None:
@@ -96,10 +120,10 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
         raise BenchError(f"{source}: source.kind must be \"generator\" or \"daq\"")
     src.setdefault("kind", "generator")
     if src["kind"] == "daq":
-        raise BenchError(f"{source}: source.kind = \"daq\": the run engine drives a function generator only in this "
-                         "version (the DAQ backend exists in drivers/daq.py but is not wired into runs)")
-    src.setdefault("channel", 1)
-    src.setdefault("load", "INF")
+        _daq_source(src, kind, spec, limit, source)
+    else:
+        src.setdefault("channel", 1)
+        src.setdefault("load", "INF")
     if kind == "hardware" and src["kind"] == "generator" and not isinstance(src.get("address"), str):
         raise BenchError(f"{source}: source.address: the generator's VISA address is needed on a hardware bench")
     laser = dict(doc.get("laser", {}))

@@ -2,7 +2,8 @@
 
 The rig translates the plan's voltages (V at the amplifier output) through the Trek virtual
 instrument into source volts, so no command can exceed the configured limit, and it owns
-``safe_state``: amplifier commanded to 0 V and the source output off, from any state.
+``safe_state``: amplifier commanded to 0 V and the source output off, from any state. The source
+is a function generator or a DAQ analog output (bench file ``source.kind``).
 """
 
 from __future__ import annotations
@@ -12,11 +13,13 @@ from dataclasses import dataclass
 from typing import Callable
 
 from drivers.clock import Clock, RealClock, VirtualClock
+from drivers.daq_source import DaqSource, NidaqmxAo
 from drivers.errors import InstrumentError, InstrumentLost, SafetyError
 from drivers.function_generator import FunctionGenerator
 from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
 from drivers.serial_ports import open_port
 from drivers.sim.bench import SimSettings, SimulatedBench
+from drivers.sim.daq_sim import SimulatedAo
 from drivers.trek import TrekAmplifier
 from drivers.visa import open_resource
 from protocols.plan import Segment
@@ -52,12 +55,19 @@ class Rig:
             self.operator = operator or self.sim.move_laser
         else:
             self.clock = clock or RealClock()
-            address, port = cfg.source["address"], cfg.laser["port"]
+            address, port = cfg.source.get("address"), cfg.laser["port"]
             if operator is None:
                 raise SafetyError("a hardware bench needs an operator to move the laser")
             self.operator = operator
+        self.daq: DaqSource | None = None
         try:
-            self.generator = FunctionGenerator(open_resource(address), channel=int(cfg.source["channel"]))
+            if cfg.source["kind"] == "daq":
+                rng = tuple(cfg.source["range"])
+                backend = (SimulatedAo(self.sim) if self.sim is not None
+                           else NidaqmxAo(cfg.source["device"], cfg.source["channel"], rng))
+                self.daq, address = DaqSource(backend, rng), None
+            else:
+                self.generator = FunctionGenerator(open_resource(address), channel=int(cfg.source["channel"]))
             self.laser = KeyenceLKG(open_port(port, cfg.laser["baud"], parity=cfg.laser.get("parity", "none"),
                                               stopbits=cfg.laser.get("stopbits", 1)), unit=cfg.laser["unit"],
                                     low_latency=cfg.laser["low_latency"])
@@ -68,7 +78,8 @@ class Rig:
 
     @property
     def identities(self) -> dict[str, str]:
-        return {"generator": self.generator.idn,
+        source = {"daq": self.daq.idn} if self.daq is not None else {"generator": self.generator.idn}
+        return {**source,
                 "amplifier": f"{self.cfg.amplifier.__class__.__name__}: gain {self.cfg.amplifier.gain:g} V/V, "
                              f"limit {self.cfg.limit_voltage:g} V (virtual instrument, no digital interface)",
                 "laser": "Keyence LK-G3000 series on " + ("simulator pty" if self.sim else self.cfg.laser["port"]),
@@ -80,9 +91,14 @@ class Rig:
         if self.cfg.kind == "hardware" and not confirmed:
             raise SafetyError("real hardware is energised only after an explicit arming step (--arm)")
         lo, hi = self.amplifier.source_range
-        self.generator.prepare(lo, hi)
+        if self.daq is not None:
+            self.daq.prepare(lo, hi)
+        else:
+            self.generator.prepare(lo, hi)
         if self.cfg.kind == "hardware":
-            self._watchdog = watchdog.spawn(self.address, int(self.cfg.source["channel"]))
+            src = self.cfg.source
+            self._watchdog = (watchdog.spawn_daq(src["device"], src["channel"]) if self.daq is not None
+                              else watchdog.spawn(self.address, int(src["channel"])))
         self.armed = True
 
     def _require_armed(self) -> None:
@@ -91,6 +107,9 @@ class Rig:
 
     def set_level(self, volts: float) -> None:
         self._require_armed()
+        if self.daq is not None:
+            self.daq.set_dc(self.amplifier.source_volts(volts))
+            return
         self.generator.set_dc(self.amplifier.source_volts(volts))
         if not self.generator.output_is_on:  # off at the start, or switched off to change function
             self.generator.output(True)
@@ -99,6 +118,15 @@ class Rig:
     def start_segment(self, seg: Segment) -> None:
         """Start a hardware-timed segment (waveform or sine burst); it ends at its start level by itself."""
         self._require_armed()  # the driver switches the output off while it reconfigures
+        if self.daq is not None:
+            if seg.kind == "waveform":
+                self.daq.play(self.amplifier.source_volts(seg.wave), seg.wave_rate)
+            elif seg.kind == "sine":
+                self.daq.sine(seg.freq, self.amplifier.source_volts(seg.low), self.amplifier.source_volts(seg.high),
+                              seg.cycles)
+            else:
+                raise ValueError(seg.kind)
+            return
         if seg.kind == "waveform":
             self.generator.upload_arb("RUN", self.amplifier.source_volts(seg.wave), seg.wave_rate)
         elif seg.kind == "sine":
@@ -127,8 +155,14 @@ class Rig:
 
     # ---- the safety guarantee ----
     def safe_state(self) -> list[str]:
-        """Amplifier commanded to 0 V and source output off, from any state; never raises."""
-        failed = self.generator.safe_state() if hasattr(self, "generator") else ["no generator"]
+        """Amplifier commanded to 0 V and source output off, from any state; never raises.
+
+        A DAQ source has no output relay: its safe state is 0 V on the line, every task closed.
+        """
+        if self.daq is not None:
+            failed = self.daq.safe_state()
+        else:
+            failed = self.generator.safe_state() if hasattr(self, "generator") else ["no generator"]
         if failed and hasattr(self, "generator"):  # the link dropped: try once more on a fresh connection
             try:
                 fresh = FunctionGenerator(open_resource(self.address), channel=int(self.cfg.source["channel"]))
@@ -138,8 +172,8 @@ class Rig:
                     self.generator = fresh
             except Exception as exc:  # noqa: BLE001
                 failed.append(f"reconnect failed: {exc}")
-        if self.sim is not None:
-            self.sim.daq_stop()
+        if self.sim is not None and self.daq is None:
+            self.sim.daq_stop()  # a simulated acquisition DAQ's waveform (the DAQ source's truth stays)
         if self._watchdog is not None and not failed:
             watchdog.release(self._watchdog)  # if we failed it stays armed and retries when we exit
             self._watchdog = None
@@ -147,7 +181,8 @@ class Rig:
 
     def close(self) -> None:
         gen = getattr(self, "generator", None)
-        for closer in (getattr(getattr(self, "laser", None), "port", None), getattr(gen, "res", None), self.sim):
+        for closer in (getattr(getattr(self, "laser", None), "port", None), getattr(gen, "res", None),
+                       getattr(self, "daq", None), self.sim):
             try:
                 if closer is not None:
                     closer.close()

@@ -148,7 +148,7 @@ def test_bench_file_errors():
         bench_from_toml(base.replace("[sim.faults]", "[sim.faults]\ngremlins = 1"))
     with pytest.raises(BenchError, match="source.address"):
         bench_from_toml(base.replace('kind = "simulated"', 'kind = "hardware"'))
-    with pytest.raises(BenchError, match="not wired into runs"):
+    with pytest.raises(BenchError, match="a DAQ analog output line"):  # the generator's channel = 1 left in
         bench_from_toml(base.replace('kind = "generator"', 'kind = "daq"'))
     with pytest.raises(BenchError, match="not wired in yet"):
         bench_from_toml(base.replace('[monitors]\nkind = "simulated"', '[monitors]\nkind = "nidaqmx"'))

@@ -58,6 +58,17 @@ class SimSettings:
     faults: Faults = field(default_factory=Faults)
 
 
+def _sine_of(t0: float, rate: float, wave: np.ndarray) -> tuple[float, float, float, float] | None:
+    """(t0, t_end, frequency, peak-to-peak) of a DAQ waveform made of whole sine cycles, for the
+    crawler scene (which knows strides per cycle, not waveforms); None for anything else."""
+    mid = 0.5 * (wave.max() + wave.min())
+    ups = np.count_nonzero((wave[:-1] < mid) & (wave[1:] >= mid))
+    if ups < 1 or wave.max() - wave.min() <= 0:
+        return None
+    duration = (wave.size - 1) / rate
+    return t0, t0 + duration, ups / duration, float(wave.max() - wave.min())
+
+
 class SimulatedBench:
     """A running simulated rig. Use as a context manager; ``close()`` stops the simulators."""
 
@@ -88,6 +99,7 @@ class SimulatedBench:
         self.laser_distance = self.bending.length  # m from the clamp: the tip
         self._over_dc_for = 0.0
         self._daq_ao: tuple[float, float, np.ndarray] | None = None  # (t0, rate, volts)
+        self._daq_sine: tuple[float, float, float, float] | None = None  # (t0, t_end, Hz, source Vpp)
         self.generator = GeneratorSimulator(clock=self.clock.now, faults=f)
         self.laser = KeyenceSimulator(self._laser_values, baud=settings.laser_baud, clock=self.clock.now,
                                       faults=f, full_scale=settings.laser_full_scale, seed=settings.seed)
@@ -129,6 +141,14 @@ class SimulatedBench:
         with self._lock:
             self.advance()
             self._daq_ao = (t0, rate, np.asarray(volts, float))
+            self._daq_sine = _sine_of(t0, rate, self._daq_ao[2]) if self.crawler is not None else None
+
+    def daq_level(self, volts: float) -> None:
+        """A level written on demand to the DAQ's AO line: it holds until the next write."""
+        with self._lock:
+            self.advance()
+            self._daq_ao = (self.clock.now(), 1.0, np.array([float(volts)]))
+            self._daq_sine = None
 
     def daq_stop(self) -> None:
         with self._lock:
@@ -147,9 +167,11 @@ class SimulatedBench:
 
     def _source_static(self) -> bool:
         if self._daq_ao is not None:
-            return False
-        c = self.generator.ch[1]
-        moving = c.output and (c.func != "DC")
+            t0, rate, wave = self._daq_ao
+            moving = wave.size > 1 and (self.t - t0) * rate < wave.size
+        else:
+            c = self.generator.ch[1]
+            moving = c.output and (c.func != "DC")
         settled = abs(self._target(self.t) - self.output) < 1e-9 and abs(self.theta - self._theta_eq()) < 1e-12
         return not moving and settled
 
@@ -191,10 +213,14 @@ class SimulatedBench:
                 self.tripped = True  # the amplifier's overcurrent protection: output to 0 V
                 v_new = 0.0
         self.peak_current = max(self.peak_current, abs(i))
-        if self.crawler is not None and self.generator.ch[1].output and self.generator.ch[1].func == "SIN":
+        if self.crawler is not None and not (self.tripped or self.broken):
             g = self.generator.ch[1]
-            vpp = g.ampl * g.factor * spec.gain
-            self.position += self.crawler.stride(g.freq, vpp) * g.freq * dt if not (self.tripped or self.broken) else 0.0
+            if self._daq_ao is None and g.output and g.func == "SIN":
+                f, vpp = g.freq, g.ampl * g.factor * spec.gain
+                self.position += self.crawler.stride(f, vpp) * f * dt
+            elif self._daq_sine is not None and self._daq_sine[0] <= self.t < self._daq_sine[1]:
+                f, vpp = self._daq_sine[2], self._daq_sine[3] * spec.gain
+                self.position += self.crawler.stride(f, vpp) * f * dt
         self.output, self.current, self.t = v_new, i, t_new
         self.peak_output = max(self.peak_output, abs(v_new))
         if not self.broken:

@@ -3,8 +3,10 @@ with them, as the nidaqmx documentation states it.
 
 Modelled: a FINITE analog-output task generates exactly ``samps_per_chan`` samples (default 1000)
 from its buffer, regenerating the buffer when it is shorter, and the output then rests at the last
-sample generated; an on-demand write (no timing) sets the output at once. Enough to check what the
-backend asks of the hardware, not a DAQ simulator.
+sample generated; an on-demand write (no timing) sets the output at once; the line keeps its value
+when a task closes; a line held by an open task cannot be added to another (DAQmx's "resource
+reserved", error -50103). Enough to check what the backends ask of the hardware, not a DAQ
+simulator.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from nidaqmx.constants import AcquisitionType
+from nidaqmx.errors import DaqError
 
 
 class FakeDevice:
@@ -22,6 +25,8 @@ class FakeDevice:
         self.level = 0.0
         self.log: list[tuple] = []
         self.tasks: list["FakeTask"] = []
+        self.holders: dict[str, "FakeTask"] = {}
+        self.fail = False  # the device is gone: every call raises
 
 
 class FakeTask:
@@ -34,16 +39,29 @@ class FakeTask:
         self.closed = False
         log = dev.log
         self.ai_channels = SimpleNamespace(add_ai_voltage_chan=lambda ch, **kw: log.append(("ai_chan", ch)))
-        self.ao_channels = SimpleNamespace(add_ao_voltage_chan=lambda ch, **kw: log.append(("ao_chan", ch, kw)))
+        self.ao_channels = SimpleNamespace(add_ao_voltage_chan=self._add_ao)
         self.timing = SimpleNamespace(cfg_samp_clk_timing=self._timing)
         self.triggers = SimpleNamespace(start_trigger=SimpleNamespace(
             cfg_dig_edge_start_trig=lambda src: log.append(("start_trigger", src))))
+
+    def _check(self):
+        if self.dev.fail:
+            raise DaqError("Device not present (fake)", -201003)
+
+    def _add_ao(self, ch, **kw):
+        self._check()
+        self.dev.log.append(("ao_chan", ch, kw))
+        holder = self.dev.holders.get(ch)
+        if holder is not None and not holder.closed:
+            raise DaqError(f"Resource reserved: {ch} (fake)", -50103)
+        self.dev.holders[ch] = self
 
     def _timing(self, rate, source="", active_edge=None, sample_mode=AcquisitionType.FINITE, samps_per_chan=1000):
         self.dev.log.append(("timing", rate, sample_mode, samps_per_chan))
         self.mode, self.samps_per_chan = sample_mode, samps_per_chan
 
     def write(self, data, auto_start=False):
+        self._check()
         self.dev.log.append(("write", np.size(data), auto_start))
         if self.mode is None:  # on-demand: the output follows at once
             self.dev.level = float(np.ravel(data)[-1])
@@ -51,6 +69,7 @@ class FakeTask:
             self.buffer = np.asarray(data, float).ravel()
 
     def start(self):
+        self._check()
         self.dev.log.append(("start",))
         if self.mode is AcquisitionType.FINITE and self.buffer is not None:
             played = np.resize(self.buffer, self.samps_per_chan)  # regenerates a shorter buffer

@@ -1,0 +1,187 @@
+"""A DAQ analog output as the amplifier's source: levels on demand, waveforms hardware-timed.
+
+:class:`DaqSource` holds the rules (levels inside the source range, waveforms that end at their
+rest level, a safe state from any state) over an analog-output backend: :class:`NidaqmxAo` on NI
+hardware (optional ``nidaqmx`` package), ``drivers.sim.daq_sim.SimulatedAo`` on the simulated bench.
+
+A DAQ output has no relay: "output off" is 0 V on the line with every task closed. A finite AO
+task plays exactly ``samps_per_chan`` samples and the line then rests at the last one, so a
+waveform that ends at 0 V leaves the amplifier at 0 V even if the host dies; a level set on
+demand stays, which is what the run's watchdog covers.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from .errors import InstrumentLost, SafetyError
+
+SINE_SAMPLES_PER_CYCLE = 200
+MAX_AO_RATE = 100e3  # S/s; below what NI multifunction devices sustain on one AO line
+
+
+class AoBackend(Protocol):
+    @property
+    def identity(self) -> str: ...
+    def level(self, volts: float) -> None: ...
+    def play(self, volts: np.ndarray, rate: float) -> None: ...
+    def safe_state(self) -> list[str]: ...
+    def close(self) -> None: ...
+
+
+class DaqSource:
+    """One AO line driving the amplifier input, in source volts."""
+
+    def __init__(self, backend: AoBackend, ao_range: tuple[float, float]):
+        self.backend = backend
+        self.ao_range = (float(ao_range[0]), float(ao_range[1]))
+        self.v_low: float | None = None
+        self.v_high: float | None = None
+        self.idn = backend.identity
+
+    def prepare(self, v_low: float, v_high: float) -> None:
+        """Set the source range (inside the AO range, containing 0 V) and put the line at 0 V."""
+        lo, hi = self.ao_range
+        if not (math.isfinite(v_low) and math.isfinite(v_high) and lo <= v_low <= 0.0 <= v_high <= hi):
+            raise SafetyError(f"DAQ: source range [{v_low}, {v_high}] V must contain 0 V and lie inside the AO "
+                              f"range [{lo}, {hi}] V")
+        self.v_low = self.v_high = None
+        self.backend.level(0.0)
+        self.v_low, self.v_high = float(v_low), float(v_high)
+
+    def _check(self, volts: np.ndarray) -> None:
+        if self.v_low is None or self.v_high is None:
+            raise SafetyError("DAQ: prepare() (source range set, line at 0 V) must come first")
+        if not np.all(np.isfinite(volts)) or volts.min() < self.v_low - 1e-12 or volts.max() > self.v_high + 1e-12:
+            raise SafetyError(f"DAQ: {volts.min():g}..{volts.max():g} V is outside the source range "
+                              f"[{self.v_low}, {self.v_high}] V")
+
+    def set_dc(self, volts: float) -> None:
+        """A level set from software; it stays on if the host dies (the watchdog's job)."""
+        self._check(np.array([float(volts)]))
+        self.backend.level(float(volts))
+
+    def play(self, volts: np.ndarray, rate: float, rest: float = 0.0) -> None:
+        """Play a waveform once at ``rate`` S/s; it must end at ``rest`` (0 V unless a sine's low)."""
+        v = np.asarray(volts, dtype=float)
+        if v.ndim != 1 or v.size < 2:
+            raise SafetyError("DAQ: a waveform needs at least 2 samples")
+        if not (math.isfinite(rate) and 0 < rate <= MAX_AO_RATE):
+            raise SafetyError(f"DAQ: sample rate {rate!r} S/s must be in (0, {MAX_AO_RATE:g}]")
+        self._check(v)
+        if abs(v[-1] - rest) > 1e-9 or abs(v[0] - rest) > 1e-9:
+            raise SafetyError(f"DAQ: the waveform must start and end at {rest:g} V")
+        self.backend.play(v, float(rate))
+
+    def sine(self, freq: float, v_low: float, v_high: float, cycles: int) -> None:
+        """``cycles`` whole cycles between v_low and v_high, starting and resting at v_low."""
+        if not (math.isfinite(freq) and freq > 0 and int(cycles) >= 1):
+            raise SafetyError(f"DAQ: sine of {freq!r} Hz x {cycles!r} cycles")
+        rate = min(MAX_AO_RATE, SINE_SAMPLES_PER_CYCLE * freq)
+        n = int(round(int(cycles) * rate / freq))
+        t = np.arange(n + 1) / rate
+        v = v_low + (v_high - v_low) * 0.5 * (1.0 - np.cos(2.0 * np.pi * freq * t))
+        v[-1] = v_low  # whole cycles: the last sample is the low level exactly
+        self.play(v, rate, rest=v_low)
+
+    def safe_state(self) -> list[str]:
+        """0 V on the line and every task closed, from any state; never raises."""
+        try:
+            return self.backend.safe_state()
+        except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise
+            return [f"DAQ safe state: {exc}"]
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+class NidaqmxAo:
+    """One NI-DAQmx AO line: an on-demand task for levels, a finite clocked task for waveforms.
+
+    The two never hold the line at once: each closes the other first.
+    """
+
+    def __init__(self, device: str, channel: str, ao_range: tuple[float, float]):
+        from .daq import nidaqmx_available
+
+        ok, why = nidaqmx_available()
+        if not ok:
+            raise InstrumentLost(f"DAQ {device!r}: {why}")
+        import nidaqmx
+
+        self._nd = nidaqmx
+        self.device, self.line = device, f"{device}/{channel}"
+        self.ao_range = ao_range
+        self._static = None
+        self._timed = None
+
+    @property
+    def identity(self) -> str:
+        try:
+            d = self._nd.system.Device(self.device)
+            return f"NI {d.product_type} {self.device} s/n {d.serial_num}, AO {self.line}"
+        except Exception:  # noqa: BLE001
+            return f"NI {self.line}"
+
+    def _task(self):
+        t = self._nd.Task()
+        t.ao_channels.add_ao_voltage_chan(self.line, min_val=self.ao_range[0], max_val=self.ao_range[1])
+        return t
+
+    def _close(self, name: str) -> None:
+        t = getattr(self, name)
+        setattr(self, name, None)
+        if t is not None:
+            t.close()
+
+    def _call(self, what: str, fn):
+        try:
+            return fn()
+        except self._nd.errors.DaqError as exc:
+            raise InstrumentLost(f"DAQ {self.line}: {what}: {exc}") from exc
+
+    def level(self, volts: float) -> None:
+        def go():
+            self._close("_timed")
+            if self._static is None:
+                self._static = self._task()
+            self._static.write(float(volts), auto_start=True)
+        self._call(f"level {volts:g} V", go)
+
+    def play(self, volts: np.ndarray, rate: float) -> None:
+        from nidaqmx.constants import AcquisitionType
+
+        def go():
+            self._close("_static")
+            self._close("_timed")
+            t = self._task()
+            self._timed = t
+            # a finite task plays exactly samps_per_chan samples (default 1000): the whole waveform
+            t.timing.cfg_samp_clk_timing(rate, sample_mode=AcquisitionType.FINITE, samps_per_chan=volts.size)
+            t.write(volts, auto_start=False)
+            t.start()
+        self._call(f"waveform of {volts.size} samples", go)
+
+    def safe_state(self) -> list[str]:
+        failed = []
+        for name in ("_timed", "_static"):
+            try:
+                self._close(name)
+            except Exception as exc:  # noqa: BLE001
+                failed.append(f"close {name[1:]} task: {exc}")
+        try:
+            with self._task() as t:
+                t.write(0.0, auto_start=True)
+        except Exception as exc:  # noqa: BLE001
+            failed.append(f"AO {self.line} to 0 V: {exc}")
+        return failed
+
+    def close(self) -> None:
+        for name in ("_timed", "_static"):
+            try:
+                self._close(name)
+            except Exception:  # noqa: BLE001
+                pass

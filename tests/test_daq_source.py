@@ -1,0 +1,242 @@
+"""A DAQ analog output as the source: every exit path of a run ends at 0 V on the line (asserted on
+the simulator's own state), the NI-DAQmx backend asks the hardware for the right things (a
+recording fake of nidaqmx's Task), the bench file and the watchdog."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import signal
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from analysis.crawler import crawl_speeds
+from drivers.daq_source import DaqSource, NidaqmxAo
+from drivers.errors import InstrumentLost, SafetyError
+from drivers.sim.faults import Faults
+from lab import watchdog
+from lab.config import BENCHES, BenchError, bench_from_toml, load_bench
+from lab.engine import run
+from lab.recorder import Recorder
+from lab.rig import Rig
+from lab.runfile import read_samples, summarise
+from protocols.load import library_protocol, protocol_from_toml
+
+
+def shipped(name):
+    return library_protocol(name).read_text()
+from protocols.plan import compile_plan
+from protocols.validate import validate
+from tests.test_engine import HOLD, RAMP, At
+
+DAQ_BENCH = BENCHES / "simulated_daq.toml"
+
+
+def daq_bench(**faults):
+    return dataclasses.replace(load_bench(DAQ_BENCH), faults=Faults(**faults))
+
+
+def line_level(rig: Rig) -> float:
+    """The source volts on the DAQ line now, from the simulator's truth."""
+    sim = rig.sim
+    return sim.source_voltage(sim.clock.now())
+
+
+def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run.h5"):
+    cfg = cfg or daq_bench()
+    proto = protocol_from_toml(text)
+    plan, _ = validate(proto, cfg.limits)
+    rig = Rig(cfg)
+    if patch:
+        patch(rig)
+    rec = Recorder(tmp_path / name, {"protocol": text, "protocol_name": proto.name, "protocol_kind": proto.kind,
+                                     "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": "{}"},
+                   clock_kind="virtual")
+    try:
+        result = run(proto, plan, rig, rec, armed=True, subscribers=subscribers)
+        rig.sim.clock.sleep(0.01)
+        rig.sim.advance()
+        state = dict(line=line_level(rig), output=rig.sim.output, generator_on=rig.sim.generator.ch[1].output)
+    finally:
+        rig.close()
+    return result, tmp_path / name, state
+
+
+def assert_safe(state) -> None:
+    assert state["line"] == 0.0, "DAQ line not at 0 V"
+    assert state["output"] == 0.0, "amplifier output not at 0 V"
+    assert not state["generator_on"]  # the bench's generator was never the source
+
+
+def test_normal_end_and_the_levels_it_drove(tmp_path):
+    res, path, state = execute(tmp_path)
+    assert res.status == "completed" and res.reason == "protocol finished"
+    assert_safe(state)
+    s = read_samples(h5py.File(path, "r"))
+    held = s["voltage_command"] == 2000.0
+    assert np.median(s["voltage_monitor"][held][-5:]) == pytest.approx(2000.0, rel=0.01)  # the DAQ drove it
+
+
+def test_staircase_to_breakdown(tmp_path):
+    res, path, state = execute(tmp_path, RAMP, cfg=daq_bench(breakdown_voltage=3200.0))
+    assert res.status == "completed" and "breakdown" in res.reason
+    assert_safe(state)
+
+
+def test_continuous_ramp_is_one_clocked_waveform_ending_at_0_v(tmp_path):
+    res, path, state = execute(tmp_path, shipped("bending_ramp_continuous"))
+    assert res.status == "completed"
+    assert_safe(state)
+    s = read_samples(h5py.File(path, "r"))
+    assert s["voltage_monitor"].max() > 4000.0
+
+
+def test_sinusoid_drives_the_crawler(tmp_path):
+    cfg = load_bench(BENCHES / "crawler.toml")
+    src = {"kind": "daq", "channel": "ao0", "range": [-10.0, 10.0], "load": "INF"}
+    cfg = dataclasses.replace(cfg, source=src)
+    res, path, state = execute(tmp_path, shipped("crawler_0_6kV"), cfg=cfg)
+    assert res.status == "completed"
+    assert_safe(state)
+    s = read_samples(h5py.File(path, "r"))
+    plan = compile_plan(protocol_from_toml(shipped("crawler_0_6kV")))
+    speeds = crawl_speeds(s["time"], s["displacement"], s["segment"],
+                          {i: seg.freq for i, seg in enumerate(plan) if seg.kind == "sine"})
+    # the scene's calibration (the paper's 15, 22.5, 26.3 mm/s), reached through the DAQ's waveform
+    assert [round(c.speed * 1e3, 1) for c in speeds] == [15.0, 22.5, 26.3]
+    assert s["voltage_monitor"].max() == pytest.approx(6000.0, rel=0.02)
+
+
+def test_exception_inside_a_driver(tmp_path):
+    def patch(rig):
+        real, calls = rig.laser.read, {"n": 0}
+
+        def flaky(output=1):
+            calls["n"] += 1
+            if calls["n"] == 30:
+                raise RuntimeError("driver bug")
+            return real(output)
+        rig.laser.read = flaky
+    res, path, state = execute(tmp_path, patch=patch)
+    assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
+    assert_safe(state)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals(tmp_path, sig):
+    res, path, state = execute(tmp_path, subscribers=(At(25, lambda: os.kill(os.getpid(), sig)),))
+    assert res.status == "aborted" and signal.Signals(sig).name in res.reason
+    assert_safe(state)
+
+
+def test_lost_laser(tmp_path):
+    res, path, state = execute(tmp_path, cfg=daq_bench(laser_disconnect_at=1.5))
+    assert res.status == "failed" and "instrument lost" in res.reason
+    assert_safe(state)
+
+
+def test_lost_daq_is_reported_as_not_safe(tmp_path):
+    """The worst case: the device vanishes holding 1 kV. Nothing can zero it from here; the run
+    says so (failed, SAFE STATE NOT CONFIRMED), and on hardware the watchdog retries."""
+    res, path, state = execute(tmp_path, cfg=daq_bench(daq_disconnect_at=1.5))
+    assert res.status == "failed" and "SAFE STATE NOT CONFIRMED" in res.reason
+    assert "device gone" in res.reason and res.safe_state_failures
+    assert state["line"] == pytest.approx(1.0)  # 1 kV at the source's 1000 V/V
+    assert summarise(path).status == "failed"
+
+
+def test_the_daq_source_refuses_what_the_bench_does_not_allow():
+    cfg = daq_bench()
+    rig = Rig(cfg)
+    try:
+        with pytest.raises(SafetyError, match="not armed"):
+            rig.set_level(1000.0)
+        rig.arm(confirmed=True)
+        with pytest.raises(SafetyError, match="outside"):
+            rig.set_level(cfg.limit_voltage + 1.0)
+        src = rig.daq
+        with pytest.raises(SafetyError, match="outside the source range"):
+            src.set_dc(-0.5)
+        with pytest.raises(SafetyError, match="start and end at 0 V"):
+            src.play(np.linspace(0.0, 5.0, 100), 1000.0)
+        with pytest.raises(SafetyError, match="sample rate"):
+            src.play(np.zeros(10), 1e9)
+        assert line_level(rig) == 0.0
+    finally:
+        rig.safe_state()
+        rig.close()
+
+
+# ---------- NI-DAQmx backend, against a recording fake of nidaqmx's Task ----------
+
+@pytest.fixture
+def fake_dev(monkeypatch):
+    import nidaqmx
+    import nidaqmx.system
+
+    from tests.fakes.nidaqmx_tasks import FakeDevice, FakeTask
+
+    dev = FakeDevice()
+    monkeypatch.setattr(nidaqmx, "Task", lambda: FakeTask(dev))
+    monkeypatch.setattr(nidaqmx.system.System, "local",
+                        staticmethod(lambda: type("S", (), {"devices": [type("D", (), {"name": "Dev1"})()]})()))
+    return dev
+
+
+def test_nidaqmx_source_levels_waveforms_and_safe_state(fake_dev):
+    src = DaqSource(NidaqmxAo("Dev1", "ao0", (-10.0, 10.0)), (-10.0, 10.0))
+    src.prepare(0.0, 6.5)
+    assert fake_dev.level == 0.0
+    src.set_dc(2.0)
+    src.set_dc(3.0)  # the same on-demand task, not a new one per level
+    assert fake_dev.level == 3.0 and len(fake_dev.tasks) == 1
+    wave = np.concatenate([np.linspace(0.0, 5.0, 3000), np.linspace(5.0, 0.0, 2001)])
+    src.play(wave, 1000.0)  # the level's task is closed first, or the line would be reserved
+    assert ("timing", 1000.0, fake_dev.tasks[-1].mode, wave.size) in fake_dev.log
+    assert fake_dev.level == 0.0  # played whole: rests at its last sample
+    src.sine(20.0, 0.0, 6.0, 3)
+    assert fake_dev.level == 0.0
+    src.set_dc(4.0)
+    assert src.safe_state() == []
+    assert fake_dev.level == 0.0 and all(t.closed for t in fake_dev.tasks)
+
+
+def test_nidaqmx_source_lost_device_is_typed_and_reported(fake_dev):
+    src = DaqSource(NidaqmxAo("Dev1", "ao0", (-10.0, 10.0)), (-10.0, 10.0))
+    src.prepare(0.0, 6.5)
+    src.set_dc(2.0)
+    fake_dev.fail = True
+    with pytest.raises(InstrumentLost, match="Dev1/ao0"):
+        src.set_dc(3.0)
+    failures = src.safe_state()
+    assert failures and "0 V" in failures[-1]
+
+
+def test_watchdog_zeroes_the_daq_line_when_the_run_dies(fake_dev, monkeypatch):
+    fake_dev.level = 4.0
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"")))  # the pipe closed without "done"
+    assert watchdog.main(["--daq", "Dev1", "ao0"]) == 0
+    assert fake_dev.level == 0.0
+    fake_dev.level = 4.0
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"done\n")))  # a clean end: stand down
+    assert watchdog.main(["--daq", "Dev1", "ao0"]) == 0
+    assert fake_dev.level == 4.0
+
+
+# ---------- the bench file ----------
+
+def test_daq_bench_file_errors():
+    base = DAQ_BENCH.read_text()
+    cfg = bench_from_toml(base)
+    assert cfg.source == {"kind": "daq", "channel": "ao0", "range": [-10.0, 10.0], "load": "INF"}
+    for change, words in ((('channel = "ao0"', "channel = 1"), "analog output line"),
+                          (("range = [-10.0, 10.0]", "range = [0.0, 5.0]"), "does not hold the source range"),
+                          (("range = [-10.0, 10.0]", "range = [1.0, -1.0]"), "low < high"),
+                          (('channel = "ao0"', 'channel = "ao0"\nload = "50"'), "no load setting"),
+                          (('kind = "simulated"', 'kind = "hardware"'), "source.device")):
+        with pytest.raises(BenchError, match=words):
+            bench_from_toml(base.replace(*change))
