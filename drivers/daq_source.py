@@ -185,3 +185,43 @@ class NidaqmxAo:
                 self._close(name)
             except Exception:  # noqa: BLE001
                 pass
+
+
+class NidaqmxMonitors:
+    """The amplifier's voltage and current monitors on two NI-DAQmx analog inputs, read on demand
+    (one software-timed sample per channel per call, in monitor volts)."""
+
+    def __init__(self, device: str, voltage_channel: str, current_channel: str, ai_range: tuple[float, float]):
+        from .daq import nidaqmx_available
+
+        ok, why = nidaqmx_available()
+        if not ok:
+            raise InstrumentLost(f"DAQ {device!r}: {why}")
+        import nidaqmx
+
+        self._nd = nidaqmx
+        self.channels = (f"{device}/{voltage_channel}", f"{device}/{current_channel}")
+        self.identity = f"NI {self.channels[0]} (voltage monitor), {self.channels[1]} (current monitor)"
+        try:
+            self._task = nidaqmx.Task()
+            for ch in self.channels:
+                self._task.ai_channels.add_ai_voltage_chan(ch, min_val=ai_range[0], max_val=ai_range[1])
+        except nidaqmx.errors.DaqError as exc:
+            raise InstrumentLost(f"DAQ monitors {self.channels}: {exc}") from exc
+
+    def read(self) -> tuple[float, float]:
+        try:
+            v = self._task.read()
+        except self._nd.errors.DaqError as exc:
+            raise InstrumentLost(f"DAQ monitors: {exc}") from exc
+        try:
+            vm, im = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise InstrumentLost(f"DAQ monitors: expected two values, got {v!r}") from None
+        return vm, im
+
+    def close(self) -> None:
+        try:
+            self._task.close()
+        except Exception:  # noqa: BLE001
+            pass

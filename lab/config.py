@@ -155,9 +155,21 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     except ValueError as exc:
         raise BenchError(f"{source}: {exc}") from None
     monitors = dict(doc.get("monitors", {"kind": "none"}))
-    if monitors.get("kind", "none") not in ("none", "simulated"):
-        raise BenchError(f"{source}: monitors.kind = {monitors.get('kind')!r}: only \"none\" (or \"simulated\" on a "
-                         "simulated bench) in this version; amplifier monitors through NI-DAQmx are not wired in yet")
+    monitors.setdefault("kind", "none")
+    if monitors["kind"] not in ("none", "simulated", "nidaqmx"):
+        raise BenchError(f"{source}: monitors.kind = {monitors.get('kind')!r}: \"none\", \"nidaqmx\" or (on a "
+                         "simulated bench) \"simulated\"")
+    if monitors["kind"] == "nidaqmx":
+        for key, default in (("device", None), ("voltage_channel", "ai0"), ("current_channel", "ai1")):
+            monitors.setdefault(key, default)
+            if not isinstance(monitors[key], str):
+                raise BenchError(f"{source}: monitors.{key}: a string (e.g. \"Dev1\", \"ai0\") is needed for "
+                                 "NI-DAQmx monitors")
+        rng = monitors.setdefault("range", [-10.0, 10.0])
+        if (not isinstance(rng, list) or len(rng) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
+                                                               or not math.isfinite(x) for x in rng) or rng[0] >= rng[1]):
+            raise BenchError(f"{source}: monitors.range: [low, high] in V, low < high, got {rng!r}")
+        monitors["range"] = [float(rng[0]), float(rng[1])]
     if monitors.get("kind") == "simulated" and kind == "hardware":
         raise BenchError(f"{source}: monitors.kind = \"simulated\" on a hardware bench")
     return BenchConfig(name=str(b.get("name", "bench")), kind=kind, clock=clock if kind == "simulated" else "real",

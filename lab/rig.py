@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from drivers.clock import Clock, RealClock, VirtualClock
-from drivers.daq_source import DaqSource, NidaqmxAo
+from drivers.daq_source import DaqSource, NidaqmxAo, NidaqmxMonitors
 from drivers.errors import InstrumentError, InstrumentLost, SafetyError
 from drivers.function_generator import FunctionGenerator
 from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
@@ -60,7 +60,12 @@ class Rig:
                 raise SafetyError("a hardware bench needs an operator to move the laser")
             self.operator = operator
         self.daq: DaqSource | None = None
+        self.monitor_inputs: NidaqmxMonitors | None = None
         try:
+            mon = cfg.monitors
+            if mon["kind"] == "nidaqmx":  # the amplifier's monitors on NI analog inputs (any bench)
+                self.monitor_inputs = NidaqmxMonitors(mon["device"], mon["voltage_channel"], mon["current_channel"],
+                                                      tuple(mon["range"]))
             if cfg.source["kind"] == "daq":
                 rng = tuple(cfg.source["range"])
                 backend = (SimulatedAo(self.sim) if self.sim is not None
@@ -83,7 +88,8 @@ class Rig:
                 "amplifier": f"{self.cfg.amplifier.__class__.__name__}: gain {self.cfg.amplifier.gain:g} V/V, "
                              f"limit {self.cfg.limit_voltage:g} V (virtual instrument, no digital interface)",
                 "laser": "Keyence LK-G3000 series on " + ("simulator pty" if self.sim else self.cfg.laser["port"]),
-                "monitors": "simulated" if self.sim else self.cfg.monitors.get("kind", "none")}
+                "monitors": (self.monitor_inputs.identity if self.monitor_inputs is not None
+                             else "simulated" if self.sim else "none")}
 
     # ---- arming and levels ----
     def arm(self, confirmed: bool) -> None:
@@ -145,10 +151,13 @@ class Rig:
             raise
         except InstrumentError:  # timeout or garbled reply: resynced; counts as an invalid reading
             laser = LaserReading(ReadingState.INVALID, None)
-        if self.sim is not None:
+        if self.monitor_inputs is not None:
+            vm, im = self.monitor_inputs.read()
+        elif self.sim is not None:
             vm, im = self.sim.monitors()
-            return Reading(laser, float(self.amplifier.output_from_monitor(vm)), float(self.amplifier.current_from_monitor(im)))
-        return Reading(laser, math.nan, math.nan)
+        else:
+            return Reading(laser, math.nan, math.nan)
+        return Reading(laser, float(self.amplifier.output_from_monitor(vm)), float(self.amplifier.current_from_monitor(im)))
 
     def move_laser(self, distance: float) -> None:
         self.operator(distance)
@@ -182,7 +191,7 @@ class Rig:
     def close(self) -> None:
         gen = getattr(self, "generator", None)
         for closer in (getattr(getattr(self, "laser", None), "port", None), getattr(gen, "res", None),
-                       getattr(self, "daq", None), self.sim):
+                       getattr(self, "daq", None), getattr(self, "monitor_inputs", None), self.sim):
             try:
                 if closer is not None:
                     closer.close()

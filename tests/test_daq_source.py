@@ -240,3 +240,61 @@ def test_daq_bench_file_errors():
                           (('kind = "simulated"', 'kind = "hardware"'), "source.device")):
         with pytest.raises(BenchError, match=words):
             bench_from_toml(base.replace(*change))
+
+
+# ---------- the amplifier's monitors on NI-DAQmx analog inputs ----------
+
+NI_MONITORS = {"kind": "nidaqmx", "device": "Dev1", "voltage_channel": "ai0", "current_channel": "ai1",
+               "range": [-10.0, 10.0]}
+
+
+def wired_to_the_simulator(fake_dev):
+    """The fake's analog inputs read the simulated amplifier's monitor outputs."""
+    def patch(rig):
+        fake_dev.ai_source = rig.sim.monitors
+    return patch
+
+
+def test_ni_monitors_feed_the_breakdown_stop(tmp_path, fake_dev):
+    cfg = dataclasses.replace(load_bench(), monitors=NI_MONITORS, faults=Faults(breakdown_voltage=3200.0))
+    res, path, state = execute(tmp_path, RAMP, cfg=cfg, patch=wired_to_the_simulator(fake_dev))
+    assert res.status == "completed" and "breakdown" in res.reason
+    assert_safe(state)
+    assert ("ai_chan", "Dev1/ai0", {"min_val": -10.0, "max_val": 10.0}) in fake_dev.log
+    assert ("ai_chan", "Dev1/ai1", {"min_val": -10.0, "max_val": 10.0}) in fake_dev.log
+    s = read_samples(h5py.File(path, "r"))
+    assert fake_dev.log.count(("read",)) == len(s["time"])  # one on-demand read per sample
+    held = s["voltage_command"] == 3000.0
+    assert np.median(s["voltage_monitor"][held]) == pytest.approx(3000.0, rel=0.01)
+
+
+def test_ni_monitors_lost_mid_run_end_safe(tmp_path, fake_dev):
+    patch_sim = wired_to_the_simulator(fake_dev)
+
+    def patch(rig):
+        patch_sim(rig)
+        calls = {"n": 0}
+        real = fake_dev.ai_source
+
+        def failing():
+            calls["n"] += 1
+            if calls["n"] == 30:
+                fake_dev.fail = True
+            return real()
+        fake_dev.ai_source = failing
+    cfg = dataclasses.replace(load_bench(), monitors=NI_MONITORS)
+    res, path, state = execute(tmp_path, cfg=cfg, patch=patch)
+    assert res.status == "failed" and "instrument lost: DAQ monitors" in res.reason
+    assert_safe(state)
+
+
+def test_ni_monitor_bench_keys():
+    base = load_bench().text.replace('[monitors]\nkind = "simulated"',
+                                     '[monitors]\nkind = "nidaqmx"\ndevice = "Dev1"')
+    assert bench_from_toml(base).monitors == NI_MONITORS
+    with pytest.raises(BenchError, match="monitors.device"):
+        bench_from_toml(base.replace('device = "Dev1"', ""))
+    with pytest.raises(BenchError, match="monitors.range"):
+        bench_from_toml(base.replace('device = "Dev1"', 'device = "Dev1"\nrange = [5.0, 5.0]'))
+    with pytest.raises(BenchError, match="monitors.kind"):
+        bench_from_toml(base.replace('kind = "nidaqmx"', 'kind = "scope"'))

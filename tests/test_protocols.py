@@ -150,7 +150,7 @@ def test_bench_file_errors():
         bench_from_toml(base.replace('kind = "simulated"', 'kind = "hardware"'))
     with pytest.raises(BenchError, match="a DAQ analog output line"):  # the generator's channel = 1 left in
         bench_from_toml(base.replace('kind = "generator"', 'kind = "daq"'))
-    with pytest.raises(BenchError, match="not wired in yet"):
+    with pytest.raises(BenchError, match="monitors.device"):
         bench_from_toml(base.replace('[monitors]\nkind = "simulated"', '[monitors]\nkind = "nidaqmx"'))
     with pytest.raises(BenchError, match="laser.low_latency must be true or false"):
         bench_from_toml(base.replace("[laser]", '[laser]\nlow_latency = "yes"'))

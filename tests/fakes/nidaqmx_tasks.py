@@ -27,6 +27,7 @@ class FakeDevice:
         self.tasks: list["FakeTask"] = []
         self.holders: dict[str, "FakeTask"] = {}
         self.fail = False  # the device is gone: every call raises
+        self.ai_source = lambda: ()  # what the analog inputs read (one value per channel)
 
 
 class FakeTask:
@@ -38,7 +39,7 @@ class FakeTask:
         self.buffer = None
         self.closed = False
         log = dev.log
-        self.ai_channels = SimpleNamespace(add_ai_voltage_chan=lambda ch, **kw: log.append(("ai_chan", ch)))
+        self.ai_channels = SimpleNamespace(add_ai_voltage_chan=lambda ch, **kw: log.append(("ai_chan", ch, kw)))
         self.ao_channels = SimpleNamespace(add_ao_voltage_chan=self._add_ao)
         self.timing = SimpleNamespace(cfg_samp_clk_timing=self._timing)
         self.triggers = SimpleNamespace(start_trigger=SimpleNamespace(
@@ -74,6 +75,12 @@ class FakeTask:
         if self.mode is AcquisitionType.FINITE and self.buffer is not None:
             played = np.resize(self.buffer, self.samps_per_chan)  # regenerates a shorter buffer
             self.dev.level = float(played[-1])
+
+    def read(self, number_of_samples_per_channel=None, timeout=10.0):
+        """On demand (no timing): one sample per channel, a list for several channels."""
+        self._check()
+        self.dev.log.append(("read",))
+        return list(self.dev.ai_source())
 
     def stop(self):
         self.dev.log.append(("stop",))
