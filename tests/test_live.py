@@ -37,3 +37,29 @@ def test_live_window_keeps_up_with_an_hour_of_samples():
     x, y = w.c_disp.getData()
     assert 1000 < x.size < 20_000 and x[-1] > 0.999 * 199_999 * 0.02  # the view reaches the newest samples
     w.close()
+
+
+def test_redraws_do_not_corrupt_reference_counts():
+    """PySide6 6.12.0 released a reference to None (and to True/False) it never took, a dozen per
+    redraw on Python 3.11: an hour-long live run then dies with "deallocating None", output
+    energised. The version is excluded in pyproject.toml; this catches any binding that does it
+    (on Python >= 3.12 these objects are immortal and the counts do not move)."""
+    import sys
+
+    w = LiveWindow("refcounts")
+    for k in range(100):
+        w.on_sample({"time": k * 0.1, "voltage_command": 1e3, "voltage_monitor": 1e3, "displacement": 1e-3})
+
+    def redraws(n):
+        for _ in range(n):
+            w.redraw()
+            w.on_event(1.0, "x")
+
+    redraws(200)  # warm-up: caches settle (a few references come and go once)
+    before = sys.getrefcount(None), sys.getrefcount(True), sys.getrefcount(False)
+    redraws(300)
+    after = sys.getrefcount(None), sys.getrefcount(True), sys.getrefcount(False)
+    w.close()
+    # 6.12.0 lost ~80 per redraw; a stray transient is a handful in all
+    lost = {name: b - a for name, a, b in zip(("None", "True", "False"), after, before) if b - a > 30}
+    assert not lost, f"references released that were never taken, over 300 redraws: {lost}"
