@@ -28,28 +28,31 @@ import math
 import numpy as np
 from numba import njit
 
-from .kernel import design_modes, first_root
+from .kernel import design_modes, first_root, phi_sq
 
 NODE_STRIDE = 64
 ACCEPT = 2.0 ** -52  # relative error estimate below which a Newton-polished point is accepted
 
 
-@njit(cache=True)
-def _phi_sq(d, l1, A, c0, S1, l2):
-    """Φ̃² = δ F(λ) / (λ λ2p² S1) at λ = λ1i + δ (as kernel.phi_tilde_sq)."""
-    lam = l1 + d
-    F = A + c0 * (lam * lam + lam * l1 + l1 * l1) / (lam ** 3 * l1 ** 3)
-    return d * F / (lam * l2 * l2 * S1)
-
-
-@njit(cache=True)
-def _slope(d, l1, A, c1, q):
-    """dδ/dq = λ⁴ / r′(δ) on the curve."""
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _residual(d, l1, A, c1, q):
+    """(r, r′, r″) of r(δ) = δ P(λ) − q λ⁴ at λ = λ1i + δ."""
     lam = l1 + d
     lam2 = lam * lam
     P = A * lam2 * lam + c1 * (lam2 + lam * l1 + l1 * l1)
     P1 = 3.0 * A * lam2 + c1 * (2.0 * lam + l1)
-    return lam2 * lam2 / (P + d * P1 - 4.0 * q * lam2 * lam)
+    P2 = 6.0 * A * lam + 2.0 * c1
+    r = d * P - q * lam2 * lam2
+    r1 = P + d * P1 - 4.0 * q * lam2 * lam
+    r2 = 2.0 * P1 + d * P2 - 12.0 * q * lam2
+    return r, r1, r2
+
+
+@njit(cache=True, error_model="numpy")
+def _slope(d, l1, A, c1, q):
+    """dδ/dq = λ⁴ / r′(δ) on the curve (inf where r′ = 0: its points then fail pass 3's test)."""
+    lam = l1 + d
+    return lam ** 4 / _residual(d, l1, A, c1, q)[1]
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})  # vectorises: no ZeroDivisionError checks, FMA
@@ -64,23 +67,9 @@ def _polish(qs, lo_k, hi_k, qa, qb, da, db, sa, sb, l1, A, c1, ds, ok):
         t3 = t2 * t
         g = ((2.0 * t3 - 3.0 * t2 + 1.0) * da + (t3 - 2.0 * t2 + t) * h * sa
              + (3.0 * t2 - 2.0 * t3) * db + (t3 - t2) * h * sb)
-        # Newton step 1
-        lam = l1 + g
-        lam2 = lam * lam
-        P = A * lam2 * lam + c1 * (lam2 + lam * l1 + l1 * l1)
-        P1 = 3.0 * A * lam2 + c1 * (2.0 * lam + l1)
-        r = g * P - q * lam2 * lam2
-        r1 = P + g * P1 - 4.0 * q * lam2 * lam
+        r, r1, _ = _residual(g, l1, A, c1, q)  # Newton step 1
         d1 = g - r / r1
-        # Newton step 2, with r″ for the error estimate of its result
-        lam = l1 + d1
-        lam2 = lam * lam
-        P = A * lam2 * lam + c1 * (lam2 + lam * l1 + l1 * l1)
-        P1 = 3.0 * A * lam2 + c1 * (2.0 * lam + l1)
-        P2 = 6.0 * A * lam + 2.0 * c1
-        r = d1 * P - q * lam2 * lam2
-        r1 = P + d1 * P1 - 4.0 * q * lam2 * lam
-        r2 = 2.0 * P1 + d1 * P2 - 12.0 * q * lam2
+        r, r1, r2 = _residual(d1, l1, A, c1, q)  # step 2, with r″ for its error estimate
         step = r / r1
         d2 = d1 - step
         est = abs(0.5 * r2 / r1) * step * step
@@ -103,7 +92,7 @@ def analyse_curve(S0, S1, ak, aB, l2, lf, lm, Ect, vscale, volts, out_modes, out
     mode, d_fail = 0, math.inf
     for j in range(out_modes.size):
         dm = out_modes[j]
-        out_phi_modes[j] = math.sqrt(_phi_sq(dm, l1, A, c0, S1, l2)) if dm == dm else 0.0
+        out_phi_modes[j] = math.sqrt(phi_sq(dm, l1, A, c0, S1, l2)) if dm == dm else 0.0
         if dm == dm and dm < d_fail:
             mode, d_fail = j, dm
     phi_fail = out_phi_modes[mode]

@@ -152,11 +152,17 @@ def solve_designs(S0, S1, ak, aB, lam2p, lf, lm, Ect, out_lam, out_modes):
 
 
 @njit(cache=True)
+def phi_sq(d, l1, A, c0, S1, lam2p):
+    """Φ̃² = δ F(λ) / (λ λ2p² S1) at λ = λ1i + δ on the equilibrium curve."""
+    lam = l1 + d
+    F = A + c0 * (lam * lam + lam * l1 + l1 * l1) / (lam ** 3 * l1 ** 3)
+    return d * F / (lam * lam2p * lam2p * S1)
+
+
+@njit(cache=True)
 def phi_tilde_sq(d, l1, A, c0, S1, lam2p):
-    """Φ̃² = δ F(λ) / (λ λ2p² S1) on the equilibrium curve (arrays of equal length)."""
+    """:func:`phi_sq` over arrays of equal length (one entry per design)."""
     out = np.empty(d.size)
     for j in range(d.size):
-        lam = l1[j] + d[j]
-        F = A[j] + c0[j] * (lam * lam + lam * l1[j] + l1[j] ** 2) / (lam ** 3 * l1[j] ** 3)
-        out[j] = d[j] * F / (lam * lam2p[j] ** 2 * S1[j])
+        out[j] = phi_sq(d[j], l1[j], A[j], c0[j], S1[j], lam2p[j])
     return out

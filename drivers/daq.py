@@ -42,16 +42,30 @@ def nidaqmx_available() -> tuple[bool, str]:
     return True, ", ".join(d.name for d in devices) or "no devices"
 
 
+def import_nidaqmx(device: str):
+    """The nidaqmx module, or InstrumentLost saying why NI-DAQmx cannot be used for ``device``."""
+    ok, why = nidaqmx_available()
+    if not ok:
+        raise InstrumentLost(f"DAQ {device!r}: {why}")
+    import nidaqmx
+
+    return nidaqmx
+
+
+def device_identity(nidaqmx, device: str) -> str:
+    """"NI <product> <device> s/n <serial>", or just the name when the device cannot say."""
+    try:
+        d = nidaqmx.system.Device(device)
+        return f"NI {d.product_type} {device} s/n {d.serial_num}"
+    except Exception:  # noqa: BLE001
+        return f"NI {device}"
+
+
 class NidaqmxBackend:
     """Clocked AO + AI on one NI device (hardware-timed, ends at 0 V by construction of the waveform)."""
 
     def __init__(self, device: str):
-        ok, why = nidaqmx_available()
-        if not ok:
-            raise InstrumentLost(f"DAQ {device!r}: {why}")
-        import nidaqmx
-
-        self._nidaqmx = nidaqmx
+        self._nidaqmx = import_nidaqmx(device)
         self.device = device
         self.ao = self.ai = None
         self._ao_channel = ""
@@ -60,11 +74,7 @@ class NidaqmxBackend:
 
     @property
     def identity(self) -> str:
-        try:
-            d = self._nidaqmx.system.Device(self.device)
-            return f"NI {d.product_type} {self.device} s/n {d.serial_num}"
-        except Exception:  # noqa: BLE001
-            return f"NI {self.device}"
+        return device_identity(self._nidaqmx, self.device)
 
     def configure(self, ao_channel, ai_channels, rate, ao_range) -> None:
         from nidaqmx.constants import AcquisitionType

@@ -17,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .daq import device_identity, import_nidaqmx
 from .errors import InstrumentLost, SafetyError
 
 SINE_SAMPLES_PER_CYCLE = 200
@@ -40,7 +41,10 @@ class DaqSource:
         self.ao_range = (float(ao_range[0]), float(ao_range[1]))
         self.v_low: float | None = None
         self.v_high: float | None = None
-        self.idn = backend.identity
+
+    @property
+    def idn(self) -> str:
+        return self.backend.identity
 
     def prepare(self, v_low: float, v_high: float) -> None:
         """Set the source range (inside the AO range, containing 0 V) and put the line at 0 V."""
@@ -105,14 +109,7 @@ class NidaqmxAo:
     """
 
     def __init__(self, device: str, channel: str, ao_range: tuple[float, float]):
-        from .daq import nidaqmx_available
-
-        ok, why = nidaqmx_available()
-        if not ok:
-            raise InstrumentLost(f"DAQ {device!r}: {why}")
-        import nidaqmx
-
-        self._nd = nidaqmx
+        self._nd = import_nidaqmx(device)
         self.device, self.line = device, f"{device}/{channel}"
         self.ao_range = ao_range
         self._static = None
@@ -120,11 +117,7 @@ class NidaqmxAo:
 
     @property
     def identity(self) -> str:
-        try:
-            d = self._nd.system.Device(self.device)
-            return f"NI {d.product_type} {self.device} s/n {d.serial_num}, AO {self.line}"
-        except Exception:  # noqa: BLE001
-            return f"NI {self.line}"
+        return f"{device_identity(self._nd, self.device)}, AO {self.line}"
 
     def _task(self):
         t = self._nd.Task()
@@ -192,14 +185,7 @@ class NidaqmxMonitors:
     (one software-timed sample per channel per call, in monitor volts)."""
 
     def __init__(self, device: str, voltage_channel: str, current_channel: str, ai_range: tuple[float, float]):
-        from .daq import nidaqmx_available
-
-        ok, why = nidaqmx_available()
-        if not ok:
-            raise InstrumentLost(f"DAQ {device!r}: {why}")
-        import nidaqmx
-
-        self._nd = nidaqmx
+        self._nd = nidaqmx = import_nidaqmx(device)
         self.channels = (f"{device}/{voltage_channel}", f"{device}/{current_channel}")
         self.identity = f"NI {self.channels[0]} (voltage monitor), {self.channels[1]} (current monitor)"
         try:

@@ -50,6 +50,15 @@ class BenchConfig:
             actuator=self.actuator)
 
 
+def _volt_range(t: dict, where: str, source: str) -> list[float]:
+    """A DAQ line's [low, high] range in V (default ±10 V), finite and increasing."""
+    rng = t.get("range", [-10.0, 10.0])
+    if (not isinstance(rng, list) or len(rng) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
+                                                           or not math.isfinite(x) for x in rng) or rng[0] >= rng[1]):
+        raise BenchError(f"{source}: {where}.range: [low, high] in V, low < high, got {rng!r}")
+    return [float(rng[0]), float(rng[1])]
+
+
 def _daq_source(src: dict, kind: str, spec: TrekSpec, limit: float, source: str) -> None:
     """A DAQ analog output as the source: device and AO line, and an AO range that holds the
     source range (the limit over the gain) so no level the amplifier allows is clipped."""
@@ -59,16 +68,12 @@ def _daq_source(src: dict, kind: str, spec: TrekSpec, limit: float, source: str)
     if kind == "hardware" and not isinstance(src.get("device"), str):
         raise BenchError(f"{source}: source.device: the NI-DAQmx device name (e.g. \"Dev1\") is needed on a "
                          "hardware bench")
-    rng = src.setdefault("range", [-10.0, 10.0])
-    if (not isinstance(rng, list) or len(rng) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
-                                                           or not math.isfinite(x) for x in rng) or rng[0] >= rng[1]):
-        raise BenchError(f"{source}: source.range: [low, high] in V, low < high, got {rng!r}")
+    rng = src["range"] = _volt_range(src, "source", source)
     need = limit / spec.gain
     lo, hi = (0.0, need) if spec.polarity > 0 else (-need, 0.0)
     if not (rng[0] <= lo and hi <= rng[1]):
         raise BenchError(f"{source}: source.range {rng} V does not hold the source range [{lo:g}, {hi:g}] V "
                          "(amplifier.limit_voltage / gain)")
-    src["range"] = [float(rng[0]), float(rng[1])]
     if "load" in src:
         raise BenchError(f"{source}: source.load: a DAQ output has no load setting (remove the key)")
     src["load"] = "INF"  # no 50 Ω setting to get wrong: the line drives the amplifier's input directly
@@ -165,11 +170,7 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
             if not isinstance(monitors[key], str):
                 raise BenchError(f"{source}: monitors.{key}: a string (e.g. \"Dev1\", \"ai0\") is needed for "
                                  "NI-DAQmx monitors")
-        rng = monitors.setdefault("range", [-10.0, 10.0])
-        if (not isinstance(rng, list) or len(rng) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
-                                                               or not math.isfinite(x) for x in rng) or rng[0] >= rng[1]):
-            raise BenchError(f"{source}: monitors.range: [low, high] in V, low < high, got {rng!r}")
-        monitors["range"] = [float(rng[0]), float(rng[1])]
+        monitors["range"] = _volt_range(monitors, "monitors", source)
     if monitors.get("kind") == "simulated" and kind == "hardware":
         raise BenchError(f"{source}: monitors.kind = \"simulated\" on a hardware bench")
     return BenchConfig(name=str(b.get("name", "bench")), kind=kind, clock=clock if kind == "simulated" else "real",

@@ -33,14 +33,13 @@ def release(proc: subprocess.Popen) -> None:
         proc.kill()
 
 
-def _zero_daq(device: str, channel: str) -> bool:
+def _zero_daq(device: str, channel: str) -> None:
     """0 V on the AO line through a fresh task (the dead run's tasks are released with its process)."""
     import nidaqmx
 
     with nidaqmx.Task() as t:
         t.ao_channels.add_ao_voltage_chan(f"{device}/{channel}")
         t.write(0.0, auto_start=True)
-    return True
 
 
 def main(argv: list[str]) -> int:
@@ -50,8 +49,8 @@ def main(argv: list[str]) -> int:
     if argv[0] == "--daq":
         for _ in range(3):
             try:
-                if _zero_daq(argv[1], argv[2]):
-                    return 0
+                _zero_daq(argv[1], argv[2])
+                return 0
             except Exception:  # noqa: BLE001 - keep trying: this is the last line of defence
                 continue
         return 1

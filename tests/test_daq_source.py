@@ -13,6 +13,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
+from nidaqmx.constants import AcquisitionType
 
 from analysis.crawler import crawl_speeds
 from drivers.daq_source import DaqSource, NidaqmxAo
@@ -20,20 +21,18 @@ from drivers.errors import InstrumentLost, SafetyError
 from drivers.sim.faults import Faults
 from lab import watchdog
 from lab.config import BENCHES, BenchError, bench_from_toml, load_bench
-from lab.engine import run
-from lab.recorder import Recorder
 from lab.rig import Rig
 from lab.runfile import read_samples, summarise
 from protocols.load import library_protocol, protocol_from_toml
-
-
-def shipped(name):
-    return library_protocol(name).read_text()
 from protocols.plan import compile_plan
-from protocols.validate import validate
+from tests import test_engine
 from tests.test_engine import HOLD, RAMP, At
 
 DAQ_BENCH = BENCHES / "simulated_daq.toml"
+
+
+def shipped(name: str) -> str:
+    return library_protocol(name).read_text()
 
 
 def daq_bench(**faults):
@@ -46,51 +45,28 @@ def line_level(rig: Rig) -> float:
     return sim.source_voltage(sim.clock.now())
 
 
-def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run.h5"):
-    cfg = cfg or daq_bench()
-    proto = protocol_from_toml(text)
-    plan, _ = validate(proto, cfg.limits)
-    rig = Rig(cfg)
-    if patch:
-        patch(rig)
-    rec = Recorder(tmp_path / name, {"protocol": text, "protocol_name": proto.name, "protocol_kind": proto.kind,
-                                     "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": "{}"},
-                   clock_kind="virtual")
-    try:
-        result = run(proto, plan, rig, rec, armed=True, subscribers=subscribers)
-        rig.sim.clock.sleep(0.01)
-        rig.sim.advance()
-        state = dict(line=line_level(rig), output=rig.sim.output, generator_on=rig.sim.generator.ch[1].output)
-    finally:
-        rig.close()
-    return result, tmp_path / name, state
-
-
-def assert_safe(state) -> None:
-    assert state["line"] == 0.0, "DAQ line not at 0 V"
-    assert state["output"] == 0.0, "amplifier output not at 0 V"
-    assert not state["generator_on"]  # the bench's generator was never the source
+def execute(tmp_path, text=HOLD, cfg=None, **kw):
+    """tests.test_engine.execute on the DAQ bench: it asserts the simulator ended safe (DAQ line
+    at 0 V, amplifier at 0 V, the bench's generator never switched on)."""
+    return test_engine.execute(tmp_path, text, cfg=cfg or daq_bench(), **kw)
 
 
 def test_normal_end_and_the_levels_it_drove(tmp_path):
-    res, path, state = execute(tmp_path)
+    res, path = execute(tmp_path)
     assert res.status == "completed" and res.reason == "protocol finished"
-    assert_safe(state)
     s = read_samples(h5py.File(path, "r"))
     held = s["voltage_command"] == 2000.0
     assert np.median(s["voltage_monitor"][held][-5:]) == pytest.approx(2000.0, rel=0.01)  # the DAQ drove it
 
 
 def test_staircase_to_breakdown(tmp_path):
-    res, path, state = execute(tmp_path, RAMP, cfg=daq_bench(breakdown_voltage=3200.0))
+    res, path = execute(tmp_path, RAMP, cfg=daq_bench(breakdown_voltage=3200.0))
     assert res.status == "completed" and "breakdown" in res.reason
-    assert_safe(state)
 
 
 def test_continuous_ramp_is_one_clocked_waveform_ending_at_0_v(tmp_path):
-    res, path, state = execute(tmp_path, shipped("bending_ramp_continuous"))
+    res, path = execute(tmp_path, shipped("bending_ramp_continuous"))
     assert res.status == "completed"
-    assert_safe(state)
     s = read_samples(h5py.File(path, "r"))
     assert s["voltage_monitor"].max() > 4000.0
 
@@ -99,9 +75,8 @@ def test_sinusoid_drives_the_crawler(tmp_path):
     cfg = load_bench(BENCHES / "crawler.toml")
     src = {"kind": "daq", "channel": "ao0", "range": [-10.0, 10.0], "load": "INF"}
     cfg = dataclasses.replace(cfg, source=src)
-    res, path, state = execute(tmp_path, shipped("crawler_0_6kV"), cfg=cfg)
+    res, path = execute(tmp_path, shipped("crawler_0_6kV"), cfg=cfg)
     assert res.status == "completed"
-    assert_safe(state)
     s = read_samples(h5py.File(path, "r"))
     plan = compile_plan(protocol_from_toml(shipped("crawler_0_6kV")))
     speeds = crawl_speeds(s["time"], s["displacement"], s["segment"],
@@ -121,31 +96,30 @@ def test_exception_inside_a_driver(tmp_path):
                 raise RuntimeError("driver bug")
             return real(output)
         rig.laser.read = flaky
-    res, path, state = execute(tmp_path, patch=patch)
+    res, path = execute(tmp_path, patch=patch)
     assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
-    assert_safe(state)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signals(tmp_path, sig):
-    res, path, state = execute(tmp_path, subscribers=(At(25, lambda: os.kill(os.getpid(), sig)),))
+    res, path = execute(tmp_path, subscribers=(At(25, lambda: os.kill(os.getpid(), sig)),))
     assert res.status == "aborted" and signal.Signals(sig).name in res.reason
-    assert_safe(state)
 
 
 def test_lost_laser(tmp_path):
-    res, path, state = execute(tmp_path, cfg=daq_bench(laser_disconnect_at=1.5))
+    res, path = execute(tmp_path, cfg=daq_bench(laser_disconnect_at=1.5))
     assert res.status == "failed" and "instrument lost" in res.reason
-    assert_safe(state)
 
 
 def test_lost_daq_is_reported_as_not_safe(tmp_path):
     """The worst case: the device vanishes holding 1 kV. Nothing can zero it from here; the run
     says so (failed, SAFE STATE NOT CONFIRMED), and on hardware the watchdog retries."""
-    res, path, state = execute(tmp_path, cfg=daq_bench(daq_disconnect_at=1.5))
+    seen = {}
+    res, path = execute(tmp_path, cfg=daq_bench(daq_disconnect_at=1.5), safe=False,
+                        patch=lambda rig: seen.update(rig=rig))
     assert res.status == "failed" and "SAFE STATE NOT CONFIRMED" in res.reason
     assert "device gone" in res.reason and res.safe_state_failures
-    assert state["line"] == pytest.approx(1.0)  # 1 kV at the source's 1000 V/V
+    assert line_level(seen["rig"]) == pytest.approx(1.0)  # still 1 kV's worth: the truth, not hidden
     assert summarise(path).status == "failed"
 
 
@@ -173,58 +147,44 @@ def test_the_daq_source_refuses_what_the_bench_does_not_allow():
 
 # ---------- NI-DAQmx backend, against a recording fake of nidaqmx's Task ----------
 
-@pytest.fixture
-def fake_dev(monkeypatch):
-    import nidaqmx
-    import nidaqmx.system
-
-    from tests.fakes.nidaqmx_tasks import FakeDevice, FakeTask
-
-    dev = FakeDevice()
-    monkeypatch.setattr(nidaqmx, "Task", lambda: FakeTask(dev))
-    monkeypatch.setattr(nidaqmx.system.System, "local",
-                        staticmethod(lambda: type("S", (), {"devices": [type("D", (), {"name": "Dev1"})()]})()))
-    return dev
-
-
-def test_nidaqmx_source_levels_waveforms_and_safe_state(fake_dev):
+def test_nidaqmx_source_levels_waveforms_and_safe_state(fake_nidaqmx):
     src = DaqSource(NidaqmxAo("Dev1", "ao0", (-10.0, 10.0)), (-10.0, 10.0))
     src.prepare(0.0, 6.5)
-    assert fake_dev.level == 0.0
+    assert fake_nidaqmx.level == 0.0
     src.set_dc(2.0)
     src.set_dc(3.0)  # the same on-demand task, not a new one per level
-    assert fake_dev.level == 3.0 and len(fake_dev.tasks) == 1
+    assert fake_nidaqmx.level == 3.0 and len(fake_nidaqmx.tasks) == 1
     wave = np.concatenate([np.linspace(0.0, 5.0, 3000), np.linspace(5.0, 0.0, 2001)])
     src.play(wave, 1000.0)  # the level's task is closed first, or the line would be reserved
-    assert ("timing", 1000.0, fake_dev.tasks[-1].mode, wave.size) in fake_dev.log
-    assert fake_dev.level == 0.0  # played whole: rests at its last sample
+    assert ("timing", 1000.0, AcquisitionType.FINITE, wave.size) in fake_nidaqmx.log
+    assert fake_nidaqmx.level == 0.0  # played whole: rests at its last sample
     src.sine(20.0, 0.0, 6.0, 3)
-    assert fake_dev.level == 0.0
+    assert fake_nidaqmx.level == 0.0
     src.set_dc(4.0)
     assert src.safe_state() == []
-    assert fake_dev.level == 0.0 and all(t.closed for t in fake_dev.tasks)
+    assert fake_nidaqmx.level == 0.0 and all(t.closed for t in fake_nidaqmx.tasks)
 
 
-def test_nidaqmx_source_lost_device_is_typed_and_reported(fake_dev):
+def test_nidaqmx_source_lost_device_is_typed_and_reported(fake_nidaqmx):
     src = DaqSource(NidaqmxAo("Dev1", "ao0", (-10.0, 10.0)), (-10.0, 10.0))
     src.prepare(0.0, 6.5)
     src.set_dc(2.0)
-    fake_dev.fail = True
+    fake_nidaqmx.fail = True
     with pytest.raises(InstrumentLost, match="Dev1/ao0"):
         src.set_dc(3.0)
     failures = src.safe_state()
     assert failures and "0 V" in failures[-1]
 
 
-def test_watchdog_zeroes_the_daq_line_when_the_run_dies(fake_dev, monkeypatch):
-    fake_dev.level = 4.0
+def test_watchdog_zeroes_the_daq_line_when_the_run_dies(fake_nidaqmx, monkeypatch):
+    fake_nidaqmx.level = 4.0
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"")))  # the pipe closed without "done"
     assert watchdog.main(["--daq", "Dev1", "ao0"]) == 0
-    assert fake_dev.level == 0.0
-    fake_dev.level = 4.0
+    assert fake_nidaqmx.level == 0.0
+    fake_nidaqmx.level = 4.0
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"done\n")))  # a clean end: stand down
     assert watchdog.main(["--daq", "Dev1", "ao0"]) == 0
-    assert fake_dev.level == 4.0
+    assert fake_nidaqmx.level == 4.0
 
 
 # ---------- the bench file ----------
@@ -248,44 +208,42 @@ NI_MONITORS = {"kind": "nidaqmx", "device": "Dev1", "voltage_channel": "ai0", "c
                "range": [-10.0, 10.0]}
 
 
-def wired_to_the_simulator(fake_dev):
+def wired_to_the_simulator(fake_nidaqmx):
     """The fake's analog inputs read the simulated amplifier's monitor outputs."""
     def patch(rig):
-        fake_dev.ai_source = rig.sim.monitors
+        fake_nidaqmx.ai_source = rig.sim.monitors
     return patch
 
 
-def test_ni_monitors_feed_the_breakdown_stop(tmp_path, fake_dev):
+def test_ni_monitors_feed_the_breakdown_stop(tmp_path, fake_nidaqmx):
     cfg = dataclasses.replace(load_bench(), monitors=NI_MONITORS, faults=Faults(breakdown_voltage=3200.0))
-    res, path, state = execute(tmp_path, RAMP, cfg=cfg, patch=wired_to_the_simulator(fake_dev))
+    res, path = execute(tmp_path, RAMP, cfg=cfg, patch=wired_to_the_simulator(fake_nidaqmx))
     assert res.status == "completed" and "breakdown" in res.reason
-    assert_safe(state)
-    assert ("ai_chan", "Dev1/ai0", {"min_val": -10.0, "max_val": 10.0}) in fake_dev.log
-    assert ("ai_chan", "Dev1/ai1", {"min_val": -10.0, "max_val": 10.0}) in fake_dev.log
+    assert ("ai_chan", "Dev1/ai0", {"min_val": -10.0, "max_val": 10.0}) in fake_nidaqmx.log
+    assert ("ai_chan", "Dev1/ai1", {"min_val": -10.0, "max_val": 10.0}) in fake_nidaqmx.log
     s = read_samples(h5py.File(path, "r"))
-    assert fake_dev.log.count(("read",)) == len(s["time"])  # one on-demand read per sample
+    assert fake_nidaqmx.log.count(("read",)) == len(s["time"])  # one on-demand read per sample
     held = s["voltage_command"] == 3000.0
     assert np.median(s["voltage_monitor"][held]) == pytest.approx(3000.0, rel=0.01)
 
 
-def test_ni_monitors_lost_mid_run_end_safe(tmp_path, fake_dev):
-    patch_sim = wired_to_the_simulator(fake_dev)
+def test_ni_monitors_lost_mid_run_end_safe(tmp_path, fake_nidaqmx):
+    patch_sim = wired_to_the_simulator(fake_nidaqmx)
 
     def patch(rig):
         patch_sim(rig)
         calls = {"n": 0}
-        real = fake_dev.ai_source
+        real = fake_nidaqmx.ai_source
 
         def failing():
             calls["n"] += 1
             if calls["n"] == 30:
-                fake_dev.fail = True
+                fake_nidaqmx.fail = True
             return real()
-        fake_dev.ai_source = failing
+        fake_nidaqmx.ai_source = failing
     cfg = dataclasses.replace(load_bench(), monitors=NI_MONITORS)
-    res, path, state = execute(tmp_path, cfg=cfg, patch=patch)
+    res, path = execute(tmp_path, cfg=cfg, patch=patch)
     assert res.status == "failed" and "instrument lost: DAQ monitors" in res.reason
-    assert_safe(state)
 
 
 def test_ni_monitor_bench_keys():

@@ -57,7 +57,8 @@ def bench(**faults):
     return dataclasses.replace(load_bench(), faults=Faults(**faults))
 
 
-def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run.h5"):
+def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run.h5", safe=True):
+    """Run ``text`` on a fresh rig; with ``safe``, assert the simulator ended safe."""
     cfg = cfg or bench()
     proto = protocol_from_toml(text)
     plan, _ = validate(proto, cfg.limits)
@@ -69,7 +70,8 @@ def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run
                    clock_kind="virtual")
     try:
         result = run(proto, plan, rig, rec, armed=True, subscribers=subscribers)
-        assert_safe(rig)
+        if safe:
+            assert_safe(rig)
     finally:
         rig.close()
     return result, tmp_path / name
@@ -84,6 +86,7 @@ def assert_safe(rig: Rig) -> None:
     assert not ch.output, "source output left on"
     assert sim.generator.output_voltage(sim.clock.now()) == 0.0
     assert ch.offset == 0.0 and not ch.burst
+    assert sim.source_voltage(sim.clock.now()) == 0.0, "source (generator or DAQ line) not at 0 V"
     assert sim.output == 0.0, "amplifier output not at 0 V"
 
 

@@ -55,21 +55,6 @@ def test_nidaqmx_installed_without_the_ni_driver_is_a_clear_message():
         NidaqmxBackend("Dev1")
 
 
-@pytest.fixture
-def fake_nidaqmx(monkeypatch):
-    """The real nidaqmx package with its Task and device listing replaced by recording fakes."""
-    import nidaqmx
-    import nidaqmx.system
-
-    from tests.fakes.nidaqmx_tasks import FakeDevice, FakeTask
-
-    dev = FakeDevice()
-    monkeypatch.setattr(nidaqmx, "Task", lambda: FakeTask(dev))
-    monkeypatch.setattr(nidaqmx.system.System, "local",
-                        staticmethod(lambda: type("S", (), {"devices": [type("D", (), {"name": "Dev1"})()]})()))
-    return dev
-
-
 @pytest.mark.parametrize("n", [5000, 400, 1000])
 def test_nidaqmx_waveform_is_played_whole_and_rests_at_0_v(fake_nidaqmx, n):
     """A finite AO task plays samps_per_chan samples (nidaqmx's default 1000): the backend sets it
