@@ -7,16 +7,17 @@ import socket
 from .errors import InstrumentLost
 
 
-def open_resource(address: str, backend: str = "@py", timeout_ms: int = 2000):
+def open_resource(address: str, backend: str = "@py", timeout_ms: int = 2000, rm=None):
     """Open a VISA resource with newline termination; raw SCPI sockets get TCP_NODELAY.
 
+    ``rm``: an open ResourceManager to reuse (the watchdog keeps one ready).
     Without TCP_NODELAY a write followed by a query waits for the peer's delayed ACK (~40 ms) on
     each exchange; pyvisa-py exposes no attribute for it, so it is set on its socket directly.
     """
     import pyvisa
 
     try:
-        rm = pyvisa.ResourceManager(backend)
+        rm = rm or pyvisa.ResourceManager(backend)
         res = rm.open_resource(address, read_termination="\n", write_termination="\n", timeout=timeout_ms)
     except (pyvisa.errors.VisaIOError, OSError, ValueError) as exc:
         raise InstrumentLost(f"cannot open VISA resource {address!r}: {exc}") from exc

@@ -17,7 +17,7 @@ from analysis.actuator import Actuator
 from analysis.fit import FitResult, level_means
 
 from .report import run_angles
-from .runfile import RunFileError, open_run
+from .runfile import RunFileError, ending, open_run
 
 
 @dataclass
@@ -33,7 +33,7 @@ class FitPoints:
 def fit_points(path: str | Path) -> FitPoints:
     s, series, actuator = run_angles(path)
     with open_run(path) as f:
-        reason = str(f.attrs.get("reason", ""))
+        reason = ending(f, path).reason
         kind = str(f.attrs.get("protocol_kind", ""))
     if kind != "bending_ramp":
         raise RunFileError(f"{path}: a {kind or 'unknown'} run; fits need a bending ramp")

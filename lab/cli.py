@@ -10,7 +10,7 @@ import sys
 
 from drivers.errors import InstrumentError, SafetyError
 from lab import __version__
-from lab.commands import design_cmd, fit_cmd, inspect_cmd, instruments_cmd, model_cmd, report_cmd, run_cmd
+from lab.commands import design_cmd, fit_cmd, inspect_cmd, instruments_cmd, model_cmd, report_cmd, run_cmd, sim_cmd
 
 USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, KeyError, SafetyError, InstrumentError)
 
@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _command_modules():
-    return [model_cmd, run_cmd, inspect_cmd, instruments_cmd, fit_cmd, report_cmd, design_cmd]
+    return [model_cmd, run_cmd, inspect_cmd, instruments_cmd, fit_cmd, report_cmd, design_cmd, sim_cmd]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,6 +15,7 @@ from protocols.validate import BenchLimits
 
 BENCHES = Path(__file__).parent / "benches"
 DEFAULT_BENCH = BENCHES / "simulated.toml"
+TREK_RATING = 10e3  # V: a Trek 10/40A is a 10 kV amplifier; no bench may claim more
 
 
 class BenchError(ValueError):
@@ -114,7 +115,7 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     amp = doc.get("amplifier", {})
     spec = TrekSpec(gain=_num(amp, "amplifier", "gain", 1000.0, lo=0, lo_open=True),
                     polarity=int(_num(amp, "amplifier", "polarity", 1.0)),
-                    max_output=_num(amp, "amplifier", "max_output", 10e3, lo=0, lo_open=True),
+                    max_output=_num(amp, "amplifier", "max_output", 10e3, lo=0, lo_open=True, hi=TREK_RATING),
                     voltage_monitor=_num(amp, "amplifier", "voltage_monitor", 1000.0, lo=0, lo_open=True),
                     current_monitor=_num(amp, "amplifier", "current_monitor", 4e-3, lo=0, lo_open=True))
     if spec.polarity not in (1, -1):
@@ -161,9 +162,18 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
         raise BenchError(f"{source}: {exc}") from None
     monitors = dict(doc.get("monitors", {"kind": "none"}))
     monitors.setdefault("kind", "none")
-    if monitors["kind"] not in ("none", "simulated", "nidaqmx"):
-        raise BenchError(f"{source}: monitors.kind = {monitors.get('kind')!r}: \"none\", \"nidaqmx\" or (on a "
-                         "simulated bench) \"simulated\"")
+    if monitors["kind"] not in ("none", "simulated", "nidaqmx", "scpi"):
+        raise BenchError(f"{source}: monitors.kind = {monitors.get('kind')!r}: \"none\", \"nidaqmx\", \"scpi\" or "
+                         "(on a simulated bench) \"simulated\"")
+    if monitors["kind"] == "scpi":
+        for key, default in (("address", None), ("voltage_channel", "101"), ("current_channel", "102")):
+            monitors.setdefault(key, default)
+            if not isinstance(monitors[key], str) or not monitors[key]:
+                raise BenchError(f"{source}: monitors.{key}: a string is needed for SCPI monitors (the meter's VISA "
+                                 "address, and its channels such as \"101\")")
+        for key in monitors:
+            if key not in ("kind", "address", "voltage_channel", "current_channel"):
+                raise BenchError(f"{source}: monitors.{key}: unknown key for SCPI monitors")
     if monitors["kind"] == "nidaqmx":
         for key, default in (("device", None), ("voltage_channel", "ai0"), ("current_channel", "ai1")):
             monitors.setdefault(key, default)

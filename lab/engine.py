@@ -1,10 +1,16 @@
 """The run engine: arm, execute the plan, record every sample, and end safe on every exit path.
 
 The safety guarantee lives in one place, :func:`run`'s ``finally``: whatever ends the run — the
-plan's end, a stop criterion, an interlock, an exception in a driver, a lost instrument, Ctrl-C or
-SIGTERM — the rig's safe state (amplifier commanded to 0 V, source output off) is applied with
-signals deferred, and the file is closed with the status and the reason. Signals only set a flag
-while a driver is talking, so no command is cut in half; waits are interruptible.
+plan's end, a stop criterion, an interlock, an exception in a driver, a lost instrument, a lost
+watchdog, a write error, Ctrl-C, SIGTERM, SIGHUP or any other terminating signal — the rig's safe
+state (amplifier commanded to 0 V, source output off) is applied with signals deferred, and the
+file is closed with the status and the reason. Signals only set a flag while a driver is talking,
+so no command is cut in half; waits are interruptible.
+
+Between samples the engine never sleeps longer than :data:`INTERLOCK_PERIOD`: each tick tells the
+watchdog the run is alive and, where the bench has monitors, checks breakdown, current and the
+monitor against the command, so a hold with few samples, a wait and an operator prompt are
+watched at ≥ 20 Hz. The operator is asked with the output at 0 V, and a prompt times out.
 """
 
 from __future__ import annotations
@@ -14,17 +20,27 @@ import signal
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Iterator, Protocol as TypingProtocol
+from typing import Callable, Iterator, Protocol as TypingProtocol
+
+import numpy as np
 
 from drivers.errors import InstrumentError, InstrumentLost, SafetyError
-from drivers.keyence_lkg import ReadingState
 from protocols.model import Protocol
 from protocols.plan import Segment
 
+from .guard import WatchdogLost
 from .interlocks import Interlock, InterlockMonitor
-from .recorder import Recorder
+from .operator import OperatorRefused
+from .recorder import Recorder, RecorderError
 from .rig import Rig
 from .schema import LASER_STATE_CODES
+
+INTERLOCK_PERIOD = 0.05  # s: the longest the engine sleeps between ticks (interlocks at >= 20 Hz)
+SOURCE_CHECK_PERIOD = 1.0  # s between error-queue and link checks while a waveform plays
+LATE = 0.25  # s behind the planned sample time that is worth an event
+TERMINATING = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2",
+                                                  "SIGALRM", "SIGBREAK") if hasattr(signal, n))
+PROMPT = Segment("level", 0.0, np.empty(0), "operator prompt at 0 V", 0.0)
 
 
 class RunAborted(Exception):
@@ -46,7 +62,7 @@ class Subscriber(TypingProtocol):
 
 
 class _Signals:
-    """SIGINT/SIGTERM set a flag; inside an interruptible wait they raise at once."""
+    """Terminating signals set a flag; inside an interruptible wait they raise at once."""
 
     def __init__(self) -> None:
         self.received: str | None = None
@@ -60,7 +76,7 @@ class _Signals:
 
     def install(self) -> None:
         if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
+            for s in TERMINATING:
                 self._old[s] = signal.signal(s, self._handler)
 
     def restore(self) -> None:
@@ -83,16 +99,39 @@ class _Signals:
 
     @contextmanager
     def deferred(self) -> Iterator[None]:
-        """For the safe state: a second Ctrl-C must not cut it short."""
+        """For the safe state: a second Ctrl-C (or a SIGHUP) must not cut it short."""
         old = {}
         if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
+            for s in TERMINATING:
                 old[s] = signal.signal(s, lambda *_: None)
         try:
             yield
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
+
+
+def _ending(exc: BaseException) -> tuple[str, str]:
+    """(status, reason) for what ended a run early."""
+    if isinstance(exc, Interlock):
+        if exc.failure:
+            return "failed", f"interlock: {exc}"
+        return ("completed", f"stopped: {exc}") if exc.expected else ("aborted", f"interlock: {exc}")
+    if isinstance(exc, KeyboardInterrupt):
+        return "aborted", "interrupted by SIGINT"
+    if isinstance(exc, (RunAborted, OperatorRefused)):
+        return "aborted", str(exc)
+    if isinstance(exc, WatchdogLost):
+        return "failed", str(exc)
+    if isinstance(exc, SafetyError):
+        return "failed", f"refused: {exc}"
+    if isinstance(exc, InstrumentLost):
+        return "failed", f"instrument lost: {exc}"
+    if isinstance(exc, InstrumentError):
+        return "failed", f"instrument error: {exc}"
+    if isinstance(exc, RecorderError):
+        return "failed", f"write error: {exc}"
+    return "failed", f"{type(exc).__name__}: {exc}"  # any bug still ends safe, and says what it was
 
 
 def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *, armed: bool,
@@ -102,7 +141,8 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
     sig.install()
     status, reason = "failed", "did not start"
     clock = rig.clock
-    monitor = InterlockMonitor(protocol.stop)
+    stop = protocol.stop
+    monitor = InterlockMonitor(stop)
     t0 = clock.now()
 
     def note(message: str) -> None:
@@ -111,18 +151,52 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
         for s in subscribers:
             s.on_event(t, message)
 
+    def wait_until(t_end: float, seg: Segment, command: Callable[[float], float], changed: float,
+                   record: Callable[[], object] | None = None) -> None:
+        """Sleep until clock time ``t_end`` in ticks of at most INTERLOCK_PERIOD, watching the monitors.
+        ``command(t)``: the command at run time t; ``changed``: the run time it last changed;
+        ``record()``: takes and records a full sample, done when an interlock acts between samples
+        (so the file holds the reading that stopped the run)."""
+        while True:
+            rig.heartbeat()
+            now = clock.now()
+            if now >= t_end:
+                return
+            with sig.interruptible():
+                clock.sleep(min(t_end - now, INTERLOCK_PERIOD))
+            sig.check()
+            if rig.has_monitors:
+                vm, im = rig.read_monitors()
+                t = clock.now() - t0
+                try:
+                    monitor.check_monitors(seg, float(command(t)), vm, im, t - changed)
+                except Interlock:
+                    if record is not None:
+                        record()
+                    raise
+
+    stopped_on_laser = False
     try:
-        rig.arm(confirmed=armed)
-        note("armed")
+        rig.arm(confirmed=armed, log_path=recorder.path.with_name(recorder.path.name + ".watchdog.log"))
+        note("armed" + (f" (watchdog pid {rig.guard.pid})" if rig.guard is not None else ""))
         t0 = clock.now()
         t_seg = 0.0  # planned start of the segment, s from the run's start
         distance = math.nan
         for i, seg in enumerate(plan):
             sig.check()
             if seg.move_laser and seg.laser_distance is not None:
+                if i > 0:
+                    rig.set_level(0.0)
+                    note("output to 0 V for the operator")
+                asked = clock.now() - t0
                 note(f"operator: move the laser spot to {seg.laser_distance * 1e3:.4g} mm from the clamp")
-                with sig.interruptible():
-                    rig.move_laser(seg.laser_distance)
+                rig.operator.ask(seg.laser_distance)
+                deadline = clock.now() + stop.prompt_timeout
+                while not rig.operator.answered():
+                    if clock.now() >= deadline:
+                        raise RunAborted(f"the operator did not confirm the laser move within "
+                                         f"{stop.prompt_timeout:g} s (stop.prompt_timeout)")
+                    wait_until(min(clock.now() + INTERLOCK_PERIOD, deadline), PROMPT, lambda t: 0.0, asked)
                 t_seg = max(t_seg, clock.now() - t0)  # the operator's time is not the segment's
                 note(f"laser at {seg.laser_distance * 1e3:.4g} mm")
             if seg.laser_distance is not None:
@@ -135,51 +209,57 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
             started = clock.now() - t0
             t_seg = max(t_seg, started)  # the segment runs from its trigger (an upload takes real time)
             monitor.new_segment()
-            for ts in seg.sample_times:
-                wait = t0 + t_seg + ts - clock.now()
-                if wait > 0:
-                    with sig.interruptible():
-                        clock.sleep(wait)
-                sig.check()
+            seg_start = t_seg
+
+            def command(t: float, seg=seg, seg_start=seg_start) -> float:
+                return float(seg.command(t - seg_start))
+            def take(i=i, command=command, distance=distance):
                 r = rig.read()
                 t = clock.now() - t0
-                cmd = float(seg.command(t - t_seg))
+                cmd = command(t)
                 sample = dict(time=t, voltage_command=cmd, voltage_monitor=r.voltage_monitor,
                               current_monitor=r.current_monitor,
-                              displacement=r.laser.value if r.laser.state is ReadingState.VALID else math.nan,
+                              displacement=r.laser.value if r.laser.ok else math.nan,
                               laser_distance=distance, laser_state=LASER_STATE_CODES[r.laser.state.value], segment=i)
                 recorder.append(**sample)
                 for s in subscribers:
                     s.on_sample(sample)
+                return t, cmd, r
+            next_check = started + SOURCE_CHECK_PERIOD
+            late_noted = False
+            for ts in seg.sample_times:
+                due = t0 + t_seg + ts
+                wait_until(due, seg, command, started, take)
+                sig.check()
+                if not late_noted and clock.now() - due > LATE:
+                    late_noted = True
+                    note(f"sampling behind the plan by {clock.now() - due:.3g} s in segment {i}")
+                t, cmd, r = take()
                 monitor.check(seg, cmd, r, t - started)
-            end = t0 + t_seg + seg.duration - clock.now()
-            if end > 0:
-                with sig.interruptible():
-                    clock.sleep(end)
+                if seg.kind != "level" and t >= next_check:
+                    rig.check_source()
+                    next_check = t + SOURCE_CHECK_PERIOD
+            wait_until(t0 + t_seg + seg.duration, seg, command, started, take)
+            if seg.kind != "level":
+                rig.check_source()
             t_seg += seg.duration
         status, reason = "completed", "protocol finished"
-    except Interlock as exc:
-        status = "completed" if exc.expected else "aborted"
-        reason = f"stopped: {exc}" if exc.expected else f"interlock: {exc}"
-    except (KeyboardInterrupt, RunAborted) as exc:
-        status, reason = "aborted", str(exc) if isinstance(exc, RunAborted) else "interrupted by SIGINT"
-    except SafetyError as exc:
-        status, reason = "failed", f"refused: {exc}"
-    except InstrumentLost as exc:
-        status, reason = "failed", f"instrument lost: {exc}"
-    except InstrumentError as exc:
-        status, reason = "failed", f"instrument error: {exc}"
-    except Exception as exc:  # noqa: BLE001 - any bug still ends safe, and says what it was
-        status, reason = "failed", f"{type(exc).__name__}: {exc}"
+    except BaseException as exc:  # noqa: BLE001 - every ending is classified; the finally makes it safe
+        status, reason = _ending(exc)
+        stopped_on_laser = isinstance(exc, Interlock) and exc.kind == "laser_lost"
+        if not isinstance(exc, Exception) and not isinstance(exc, KeyboardInterrupt):
+            raise
     finally:
         with sig.deferred():
             failures = rig.safe_state()
+            if status == "completed":
+                short = monitor.valid_fraction_problem(stopped_on_laser)
+                if short:
+                    status, reason = "failed", f"{reason}; {short}"
             if failures:
                 status = "failed"
                 reason += "; SAFE STATE NOT CONFIRMED: " + "; ".join(failures)
-            try:
-                note(f"safe state: {'confirmed' if not failures else 'NOT confirmed'}")
-            finally:
-                recorder.close(status, reason)
+            note(f"safe state: {'confirmed' if not failures else 'NOT confirmed'}")
+            recorder.close(status, reason)
         sig.restore()
     return RunResult(status, reason, recorder.count, recorder.peak_command, failures)

@@ -1,4 +1,9 @@
-"""Interlocks and stop criteria, checked on every sample: the reasons a run ends early."""
+"""Interlocks and stop criteria: the reasons a run ends early.
+
+:meth:`InterlockMonitor.check` runs on every sample (laser and monitors);
+:meth:`InterlockMonitor.check_monitors` also runs between samples, at the engine's interlock rate
+(≥ 20 Hz), during holds, waits and operator prompts, wherever the bench has monitors.
+"""
 
 from __future__ import annotations
 
@@ -11,47 +16,84 @@ from protocols.plan import Segment
 
 from .rig import Reading
 
+ENERGISED = 200.0  # V: below this command a collapse of the monitor means nothing
+MIN_APART = 1e-4  # s: two readings closer than this are one observation
+
 
 class Interlock(Exception):
-    """A run must stop. ``expected``: the protocol asked to end there (breakdown on a ramp)."""
+    """A run must stop. ``expected``: the protocol asked to end there (breakdown on a ramp).
+    ``failure``: the measurement chain failed (the run ends ``failed``, not ``aborted``)."""
 
-    def __init__(self, kind: str, message: str, expected: bool = False):
+    def __init__(self, kind: str, message: str, expected: bool = False, failure: bool = False):
         super().__init__(message)
         self.kind = kind
         self.expected = expected
+        self.failure = failure
 
 
 @dataclass
 class InterlockMonitor:
     stop: StopCriteria
-    invalid_streak: int = 0
+    invalid_streak: int = 0  # consecutive no-target / over-range readings
+    link_streak: int = 0  # consecutive readings lost on the link (timeouts, garbled or dropped replies)
+    valid: int = 0
+    readings: int = 0
     recent: deque = field(default_factory=deque)  # (time in segment, monitor) over the last cycle
-    collapse_seen: int = 0  # consecutive samples with the output collapsed
+    collapse_seen: int = 0  # consecutive monitor readings with the output collapsed
+    _collapse_at: float = -math.inf  # time in the segment of the last collapsed reading counted
 
     def check(self, seg: Segment, command: float, r: Reading, since_change: float) -> None:
-        """``since_change``: seconds since the level (or waveform) last changed."""
+        """One sample. ``since_change``: seconds since the level (or waveform) last changed."""
         s = self.stop
-        vm, im = r.voltage_monitor, r.current_monitor
-        measured = not (math.isnan(vm) or math.isnan(im))
-        if r.laser.ok:
-            self.invalid_streak = 0
+        self.readings += 1
+        if r.laser_link_error:
+            self.link_streak += 1
+            if self.link_streak >= s.laser_link_streak:
+                raise Interlock("laser_link", f"laser link failing: {self.link_streak} consecutive readings lost "
+                                "(timeouts, garbled or dropped replies)", failure=True)
         else:
+            self.link_streak = 0
+        if r.laser.ok:
+            self.valid += 1
+            self.invalid_streak = 0
+        elif not r.laser_link_error:
             self.invalid_streak += 1
             if self.invalid_streak >= s.laser_invalid_streak:
                 raise Interlock("laser_lost", f"laser lost: {self.invalid_streak} consecutive readings "
                                 f"{r.laser.state.value} at {command / 1e3:.4g} kV", expected=True)
-        if not measured:
+        self.check_monitors(seg, command, r.voltage_monitor, r.current_monitor, since_change)
+
+    def valid_fraction_problem(self, stopped_on_laser: bool) -> str | None:
+        """Why the run's laser data fall short of the protocol's ``min_valid_fraction``, or None.
+
+        A run stopped by the invalid streak (the spot walked off the actuator) is judged on the
+        readings before that streak."""
+        n = self.readings - (self.invalid_streak if stopped_on_laser else 0)
+        if n <= 0 or self.valid >= self.stop.min_valid_fraction * n:
+            return None
+        return (f"only {self.valid} of {n} laser readings valid ({self.valid / n:.0%}; the protocol's "
+                f"stop.min_valid_fraction is {self.stop.min_valid_fraction:g})")
+
+    def check_monitors(self, seg: Segment, command: float, vm: float, im: float, since_change: float) -> None:
+        """Breakdown, amplifier trip, current trip and monitor departure from one monitor reading."""
+        s = self.stop
+        if math.isnan(vm) or math.isnan(im):
             return
-        collapsed = command > 200.0 and since_change > s.settle_time and vm < 0.5 * command
+        collapsed = command > ENERGISED and since_change > s.settle_time and vm < 0.5 * command
         if seg.kind == "sine":  # compare the monitor's peak over the last cycle, not instants
             self.recent.append((since_change, vm))
             while self.recent and self.recent[0][0] < since_change - 1.0 / seg.freq:
                 self.recent.popleft()
-            full_cycle = since_change > 1.5 / seg.freq + s.settle_time and since_change < seg.cycles / seg.freq
+            full_cycle = (seg.ramp + 1.5 / seg.freq + s.settle_time < since_change
+                          < seg.ramp + seg.cycles / seg.freq)
             collapsed = full_cycle and max(v for _, v in self.recent) < 0.5 * seg.high
-        collapsed = collapsed or (abs(im) > s.current_trip and command > 200.0 and vm < 0.5 * command)
-        self.collapse_seen = self.collapse_seen + 1 if collapsed else 0
-        # one sample cannot tell a breakdown from an amplifier trip (both spike): the next one can. A
+        collapsed = collapsed or (abs(im) > s.current_trip and command > ENERGISED and vm < 0.5 * command)
+        if not collapsed:
+            self.collapse_seen = 0
+        elif self.collapse_seen == 0 or since_change > self._collapse_at + MIN_APART:
+            self.collapse_seen += 1  # a reading at the same instant as the last one tells nothing new
+            self._collapse_at = since_change
+        # one reading cannot tell a breakdown from an amplifier trip (both spike): the next one can. A
         # shorted film keeps drawing the current limit while commanded; a tripped amplifier draws none.
         if self.collapse_seen >= 2:
             if abs(im) >= 0.1 * s.current_trip:
@@ -65,9 +107,11 @@ class InterlockMonitor:
         if abs(im) > s.current_trip:
             raise Interlock("current_trip", f"current trip: {abs(im) * 1e3:.3g} mA > {s.current_trip * 1e3:.3g} mA "
                             f"at {command / 1e3:.4g} kV")
-        if seg.kind != "sine" and since_change > s.settle_time and abs(vm - command) > s.monitor_tolerance * command + 50.0:
+        if (seg.kind != "sine" and since_change > s.settle_time
+                and abs(vm - command) > s.monitor_tolerance * command + 50.0):
             raise Interlock("monitor", f"voltage monitor {vm / 1e3:.4g} kV departs from the command "
                             f"{command / 1e3:.4g} kV by more than {s.monitor_tolerance:.0%} + 50 V")
 
     def new_segment(self) -> None:
         self.recent.clear()
+        self.collapse_seen = 0

@@ -1,9 +1,17 @@
 """The HDF5 recorder: one file per run, never overwritten, flushed while the run goes on.
 
 The one place that opens run files for writing. Layout: lab/schema.py. The file is created with
-mode "x" (an existing file is an error, atomically), switched to SWMR so that a crash or kill -9
-leaves a file that opens with every sample up to the last flush, and reopened normally at the end
-to stamp the status (attributes cannot change under SWMR).
+mode "x" (an existing file is an error, atomically) and switched to SWMR, so that a crash or
+kill -9 leaves a file that opens with every sample up to the last flush. Sample datasets carry
+HDF5's fletcher32 checksum, so a corrupted chunk is detected when it is read.
+
+How the run ended lives in the ``status`` group: small fixed-size datasets created, with their
+storage allocated, before SWMR starts, and written at the end like any sample. The end therefore
+needs no reopening of the file (which a concurrent SWMR reader would block) and no new space
+(which a full disk would refuse). A write error never escapes as a crash: the recorder marks
+itself broken and raises :class:`RecorderError` once, the run goes to the safe state, and
+:meth:`Recorder.close` records the ending in the file if it can, else in a sidecar
+``<run>.h5.status.json``, and never raises.
 """
 
 from __future__ import annotations
@@ -11,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+import sys
 import time
 import uuid
 from datetime import datetime, timezone
@@ -20,13 +29,23 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .schema import EVENTS, SAMPLES, SCHEMA_VERSION
+from .schema import EVENTS, REASON_BYTES, SAMPLES, SCHEMA_VERSION, STATUS
 
 CHUNK = 4096
+BYTES_PER_SAMPLE = sum(np.dtype(f.dtype).itemsize for f in SAMPLES)
+
+
+class RecorderError(OSError):
+    """The run file could not be written (disk full, a write error, the file gone)."""
 
 
 def utc_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def sidecar_path(path: str | Path) -> Path:
+    p = Path(path)
+    return p.with_name(p.name + ".status.json")
 
 
 def new_run_path(out_dir: str | Path, name: str) -> Path:
@@ -43,6 +62,12 @@ def new_run_path(out_dir: str | Path, name: str) -> Path:
     return p
 
 
+def planned_bytes(n_samples: int, n_events: int = 0) -> int:
+    """A generous estimate of a run file's size: whole chunks, events, metadata, a margin."""
+    chunks = -(-max(n_samples, 1) // CHUNK)
+    return int(chunks * CHUNK * BYTES_PER_SAMPLE * 1.25 + n_events * 300 + 2_000_000)
+
+
 class Recorder:
     def __init__(self, path: str | Path, meta: dict[str, str], clock_kind: str, flush_interval: float = 0.5):
         self.path = Path(path)
@@ -57,8 +82,6 @@ class Recorder:
             raise OSError(f"{self.path}: cannot create ({exc})") from None
         a = self.f.attrs
         a["schema_version"] = SCHEMA_VERSION
-        a["status"] = "running"
-        a["reason"] = ""
         a["software_version"] = __version__
         a["run_id"] = uuid.uuid4().hex
         a["start_time"] = utc_now()
@@ -68,10 +91,19 @@ class Recorder:
         a["writer_host"] = socket.gethostname()
         for k, v in meta.items():
             a[k] = v if isinstance(v, str) else json.dumps(v)
+        st = self.f.create_group("status")
+        self.st = {}
+        for fld in STATUS:
+            d = st.create_dataset(fld.name, shape=(), dtype=fld.dtype)
+            d.attrs["units"] = fld.units
+            d.attrs["description"] = fld.doc
+            self.st[fld.name] = d
+        self.st["state"][()] = b"running"
         g = self.f.create_group("samples")
         self.ds = {}
         for fld in SAMPLES:
-            d = g.create_dataset(fld.name, shape=(0,), maxshape=(None,), chunks=(CHUNK,), dtype=fld.dtype)
+            d = g.create_dataset(fld.name, shape=(0,), maxshape=(None,), chunks=(CHUNK,), dtype=fld.dtype,
+                                 fletcher32=True)
             d.attrs["units"] = fld.units
             d.attrs["description"] = fld.doc
             self.ds[fld.name] = d
@@ -89,6 +121,7 @@ class Recorder:
         self.count = 0
         self.peak_command = 0.0
         self.closed = False
+        self.broken: str | None = None
 
     def append(self, **sample) -> None:
         """One sample; every SAMPLES field must be given."""
@@ -102,12 +135,22 @@ class Recorder:
         self._ebuf.append((t, message))
 
     def flush(self) -> None:
+        if self.broken:
+            raise RecorderError(f"{self.path}: not writable ({self.broken})")
+        try:
+            self._flush()
+        except Exception as exc:  # noqa: BLE001 - any HDF5 write failure: mark broken, report once
+            self.broken = f"{type(exc).__name__}: {exc}"
+            raise RecorderError(f"{self.path}: {self.broken}") from None
+
+    def _flush(self) -> None:
         n = len(self._buf["time"])
         if n:
             for name, d in self.ds.items():
                 d.resize((self.count + n,))
                 d[self.count:] = np.asarray(self._buf[name], dtype=d.dtype)
-                self._buf[name].clear()
+            for lst in self._buf.values():
+                lst.clear()
             self.count += n
         if self._ebuf:
             m = self.ev["time"].shape[0]
@@ -121,18 +164,43 @@ class Recorder:
         self.f.flush()
         self._last_flush = time.monotonic()
 
-    def close(self, status: str, reason: str) -> None:
-        """Flush, close, and stamp the final status (reopening outside SWMR)."""
+    def close(self, status: str, reason: str) -> bool:
+        """Flush, stamp the ending into the status datasets, close. Never raises; returns whether
+        the ending is in the file (if not, it is in the sidecar, or at least on stderr)."""
         if self.closed:
-            return
+            return True
         self.closed = True
+        if not self.broken:
+            try:
+                self.flush()
+            except RecorderError:
+                pass
+        if self.broken:
+            reason = f"{reason}; run file: {self.broken} (samples up to the last good flush are kept)"
+        stamped = False
         try:
-            self.flush()
-        finally:
+            values = {"state": status.encode(), "reason": reason.encode("utf-8")[:REASON_BYTES],
+                      "end_time": utc_now().encode(), "n_samples": self.count, "peak_command": self.peak_command}
+            for name, v in values.items():
+                self.st[name][()] = v
+                self.st[name].flush()
+            self.f.flush()
+            stamped = True
+        except Exception:  # noqa: BLE001 - the sidecar below records it instead
+            pass
+        try:
             self.f.close()
-        with h5py.File(self.path, "r+", libver="latest") as f:
-            f.attrs["status"] = status
-            f.attrs["reason"] = reason
-            f.attrs["end_time"] = utc_now()
-            f.attrs["n_samples"] = self.count
-            f.attrs["peak_command"] = self.peak_command
+        except Exception:  # noqa: BLE001
+            stamped = False
+        self.ds, self.ev, self.st = {}, {}, {}
+        if not stamped or self.broken:
+            self._sidecar(status, reason)
+        return stamped
+
+    def _sidecar(self, status: str, reason: str) -> None:
+        record = {"status": status, "reason": reason, "end_time": utc_now(), "n_samples_flushed": self.count,
+                  "peak_command": self.peak_command, "run_file": str(self.path)}
+        try:
+            sidecar_path(self.path).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+        except OSError as exc:
+            print(f"lab: could not record the ending of {self.path} ({exc}): {status}: {reason}", file=sys.stderr)

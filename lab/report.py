@@ -12,7 +12,7 @@ from analysis.curve import analyse
 from analysis.geometry import Spot, angles_from_run
 
 from .config import bench_from_toml
-from .runfile import open_run, read_samples
+from .runfile import ending, open_run, read_samples
 
 
 def run_angles(path: str | Path):
@@ -35,10 +35,15 @@ def run_summary_lines(path: str | Path) -> list[str]:
     with open_run(path) as f:
         a = f.attrs
         kind = str(a.get("protocol_kind", ""))
-        status, reason = str(a.get("status")), str(a.get("reason"))
+        e = ending(f, path)
+        status, reason = e.status, e.reason
         s = read_samples(f)
     n = s["time"].size
     lines = [f"run file:  {path}", f"status:    {status} ({reason})", f"samples:   {n}"]
+    invalid = int(np.count_nonzero(s["laser_state"])) if n else 0
+    if invalid:
+        lines.append(f"warning:   {invalid} of {n} laser readings invalid or over range ({invalid / n:.0%}): "
+                     "they are NaN in displacement")
     if n:
         lines.append(f"peak command: {np.max(np.abs(s['voltage_command'])) / 1e3:.4g} kV")
     if "breakdown" in reason and n:

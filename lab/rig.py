@@ -4,30 +4,40 @@ The rig translates the plan's voltages (V at the amplifier output) through the T
 instrument into source volts, so no command can exceed the configured limit, and it owns
 ``safe_state``: amplifier commanded to 0 V and the source output off, from any state. The source
 is a function generator or a DAQ analog output (bench file ``source.kind``).
+
+On a hardware bench the rig also holds the dead-man's switch: an exclusive lock on every
+instrument it opens (one run per rig, :mod:`lab.locks`) and, once armed, the watchdog
+(:mod:`lab.guard`). Every command first checks the watchdog's latch and tells it the run is alive.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from pathlib import Path
 
 from drivers.clock import Clock, RealClock, VirtualClock
 from drivers.daq_source import DaqSource, NidaqmxAo, NidaqmxMonitors
 from drivers.errors import InstrumentError, InstrumentLost, SafetyError
 from drivers.function_generator import FunctionGenerator
 from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
+from drivers.scpi_meter import ScpiMonitors
 from drivers.serial_ports import open_port
 from drivers.sim.bench import SimSettings, SimulatedBench
 from drivers.sim.daq_sim import SimulatedAo
 from drivers.trek import TrekAmplifier
 from drivers.visa import open_resource
-from protocols.plan import Segment
+from protocols.plan import ARB_MAX_POINTS, Segment
 
-from . import watchdog
 from .config import BenchConfig
+from .guard import Guard
+from .locks import RigLock
+from .operator import CallbackOperator, Operator
 
-Operator = Callable[[float], None]  # move the laser spot to this distance (m) and return when done
+COMMAND_GRACE = 5.0  # s a source command may take (a VISA timeout is 2 s) before the heartbeat stops
+READ_GRACE = 1.0  # s a reading may take (the laser's timeout is 0.2 s)
+WAIT_GRACE = 0.3  # s between the engine's own ticks while it waits
+ARB_MAX_RATE = 10_000.0  # S/s for a sine played as an arbitrary waveform
 
 
 @dataclass
@@ -35,6 +45,27 @@ class Reading:
     laser: LaserReading
     voltage_monitor: float  # V at the output (from the monitor), NaN if not measured
     current_monitor: float  # A, NaN if not measured
+    laser_link_error: bool = False  # the reading was lost on the link (timeout, garbled or dropped reply)
+
+
+def sim_settings(cfg: BenchConfig, paced: bool) -> SimSettings:
+    """The simulated physics a simulated bench file describes (``paced``: the laser link at its baud rate)."""
+    return SimSettings(actuator=cfg.actuator, amplifier=cfg.amplifier, faults=cfg.faults,
+                       laser_surface=cfg.laser["surface"], laser_full_scale=cfg.laser["full_scale"],
+                       laser_baud=cfg.laser.get("baud") if paced else None,
+                       **{k: v for k, v in cfg.sim.items() if k in SimSettings.__dataclass_fields__})
+
+
+def instrument_keys(cfg: BenchConfig) -> list[str]:
+    """What a hardware bench opens: each is locked for the run."""
+    src, mon = cfg.source, cfg.monitors
+    keys = [cfg.laser.get("port", "")]
+    keys.append(f"daq:{src.get('device')}/{src.get('channel')}" if src["kind"] == "daq" else src.get("address", ""))
+    if mon["kind"] == "scpi":
+        keys.append(mon["address"])
+    elif mon["kind"] == "nidaqmx":
+        keys += [f"daq:{mon['device']}/{mon['voltage_channel']}", f"daq:{mon['device']}/{mon['current_channel']}"]
+    return [k for k in keys if k]
 
 
 class Rig:
@@ -42,17 +73,14 @@ class Rig:
         self.cfg = cfg
         self.amplifier = TrekAmplifier(cfg.amplifier, cfg.limit_voltage)
         self.sim: SimulatedBench | None = None
-        self._watchdog = None
+        self.guard: Guard | None = None
+        self.lock: RigLock | None = None
         self.armed = False
         if cfg.kind == "simulated":
             self.clock = clock or (VirtualClock() if cfg.clock == "virtual" else RealClock())
-            settings = SimSettings(actuator=cfg.actuator, amplifier=cfg.amplifier, faults=cfg.faults,
-                                   laser_surface=cfg.laser["surface"], laser_full_scale=cfg.laser["full_scale"],
-                                   laser_baud=cfg.laser.get("baud") if cfg.clock == "real" else None,
-                                   **{k: v for k, v in cfg.sim.items() if k in SimSettings.__dataclass_fields__})
-            self.sim = SimulatedBench(settings, self.clock)
+            self.sim = SimulatedBench(sim_settings(cfg, paced=cfg.clock == "real"), self.clock)
             address, port = self.sim.generator_address, self.sim.laser_port
-            self.operator = operator or self.sim.move_laser
+            self.operator: Operator = operator or CallbackOperator(self.sim.move_laser)
         else:
             self.clock = clock or RealClock()
             address, port = cfg.source.get("address"), cfg.laser["port"]
@@ -60,12 +88,17 @@ class Rig:
                 raise SafetyError("a hardware bench needs an operator to move the laser")
             self.operator = operator
         self.daq: DaqSource | None = None
-        self.monitor_inputs: NidaqmxMonitors | None = None
+        self.monitor_inputs: NidaqmxMonitors | ScpiMonitors | None = None
         try:
+            if cfg.kind == "hardware":
+                self.lock = RigLock(instrument_keys(cfg))  # before anything is opened: one run per rig
             mon = cfg.monitors
             if mon["kind"] == "nidaqmx":  # the amplifier's monitors on NI analog inputs (any bench)
                 self.monitor_inputs = NidaqmxMonitors(mon["device"], mon["voltage_channel"], mon["current_channel"],
                                                       tuple(mon["range"]))
+            elif mon["kind"] == "scpi":  # ... or scanned by a SCPI voltmeter
+                self.monitor_inputs = ScpiMonitors(open_resource(mon["address"]), mon["voltage_channel"],
+                                                   mon["current_channel"])
             if cfg.source["kind"] == "daq":
                 rng = tuple(cfg.source["range"])
                 backend = (SimulatedAo(self.sim) if self.sim is not None
@@ -91,23 +124,41 @@ class Rig:
                 "monitors": (self.monitor_inputs.identity if self.monitor_inputs is not None
                              else "simulated" if self.sim else "none")}
 
+    @property
+    def has_monitors(self) -> bool:
+        return self.monitor_inputs is not None or self.sim is not None
+
+    # ---- the dead-man's switch ----
+    def heartbeat(self, grace: float = WAIT_GRACE) -> None:
+        """The run is alive for ``grace`` more seconds; raises WatchdogLost if the watchdog is gone."""
+        if self.guard is not None:
+            self.guard.check()
+            self.guard.alive(grace)
+
+    def _watchdog_source(self) -> dict:
+        src = self.cfg.source
+        if self.daq is not None:
+            return {"kind": "daq", "device": src["device"], "channel": src["channel"]}
+        return {"kind": "generator", "address": self.address, "channel": int(src["channel"])}
+
     # ---- arming and levels ----
-    def arm(self, confirmed: bool) -> None:
-        """Verify the source (high-impedance load, limits) and allow energising. Hardware needs ``confirmed``."""
+    def arm(self, confirmed: bool, log_path: str | Path | None = None) -> None:
+        """Verify the source (high-impedance load, limits) and allow energising. Hardware needs
+        ``confirmed``, and a watchdog that has come up (its log goes to ``log_path``)."""
         if self.cfg.kind == "hardware" and not confirmed:
             raise SafetyError("real hardware is energised only after an explicit arming step (--arm)")
+        if self.cfg.kind == "hardware":
+            self.guard = Guard(self._watchdog_source(), log_path, pass_fds=self.lock.fds if self.lock else ())
+        self.heartbeat(COMMAND_GRACE)
         lo, hi = self.amplifier.source_range
         if self.daq is not None:
             self.daq.prepare(lo, hi)
         else:
             self.generator.prepare(lo, hi)
-        if self.cfg.kind == "hardware":
-            src = self.cfg.source
-            self._watchdog = (watchdog.spawn_daq(src["device"], src["channel"]) if self.daq is not None
-                              else watchdog.spawn(self.address, int(src["channel"])))
         self.armed = True
 
-    def _require_armed(self) -> None:
+    def _require_armed(self, grace: float = COMMAND_GRACE) -> None:
+        self.heartbeat(grace)
         if not self.armed:
             raise SafetyError("the rig is not armed")
 
@@ -122,45 +173,54 @@ class Rig:
         self.generator.check_errors(f"level {volts:g} V")
 
     def start_segment(self, seg: Segment) -> None:
-        """Start a hardware-timed segment (waveform or sine burst); it ends at its start level by itself."""
+        """Start a hardware-timed segment (waveform or sine); it ends at 0 V by itself."""
         self._require_armed()  # the driver switches the output off while it reconfigures
+        if seg.kind not in ("waveform", "sine"):
+            raise ValueError(seg.kind)
         if self.daq is not None:
-            if seg.kind == "waveform":
-                self.daq.play(self.amplifier.source_volts(seg.wave), seg.wave_rate)
-            elif seg.kind == "sine":
-                self.daq.sine(seg.freq, self.amplifier.source_volts(seg.low), self.amplifier.source_volts(seg.high),
-                              seg.cycles)
-            else:
-                raise ValueError(seg.kind)
+            rate = seg.wave_rate if seg.kind == "waveform" else sine_rate(seg, None)
+            self.daq.play(self.amplifier.source_volts(seg.render(rate)), rate)
             return
         if seg.kind == "waveform":
             self.generator.upload_arb("RUN", self.amplifier.source_volts(seg.wave), seg.wave_rate)
-        elif seg.kind == "sine":
+        elif seg.ramp > 0:  # a raised low level: one arbitrary waveform from 0 V back to 0 V
+            rate = sine_rate(seg, ARB_MAX_POINTS)
+            self.generator.upload_arb("RUN", self.amplifier.source_volts(seg.render(rate)), rate)
+        else:
             lo, hi = self.amplifier.source_volts(seg.low), self.amplifier.source_volts(seg.high)
             self.generator.sine(seg.freq, lo, hi)
             self.generator.burst(seg.cycles, phase_deg=-90.0)
-        else:
-            raise ValueError(seg.kind)
         self.generator.output(True)  # armed: the burst rests at its start level (0 V) until triggered
         self.generator.trigger()
 
+    def check_source(self) -> None:
+        """During a hardware-timed segment: the generator's error queue and link (raises on either)."""
+        self._require_armed(READ_GRACE)
+        if self.daq is None:
+            self.generator.check_errors("while playing")
+
     def read(self) -> Reading:
+        self.heartbeat(READ_GRACE)
+        link_error = False
         try:
             laser = self.laser.read(1)
         except InstrumentLost:
             raise
-        except InstrumentError:  # timeout or garbled reply: resynced; counts as an invalid reading
-            laser = LaserReading(ReadingState.INVALID, None)
+        except InstrumentError:  # timeout or garbled reply: resynced; counts against the link streak
+            laser, link_error = LaserReading(ReadingState.INVALID, None), True
+        vm, im = self.read_monitors()
+        return Reading(laser, vm, im, link_error)
+
+    def read_monitors(self) -> tuple[float, float]:
+        """(output V, current A) from the amplifier's monitors; NaN where the bench has none."""
+        self.heartbeat(READ_GRACE)
         if self.monitor_inputs is not None:
             vm, im = self.monitor_inputs.read()
         elif self.sim is not None:
             vm, im = self.sim.monitors()
         else:
-            return Reading(laser, math.nan, math.nan)
-        return Reading(laser, float(self.amplifier.output_from_monitor(vm)), float(self.amplifier.current_from_monitor(im)))
-
-    def move_laser(self, distance: float) -> None:
-        self.operator(distance)
+            return math.nan, math.nan
+        return float(self.amplifier.output_from_monitor(vm)), float(self.amplifier.current_from_monitor(im))
 
     # ---- the safety guarantee ----
     def safe_state(self) -> list[str]:
@@ -183,17 +243,25 @@ class Rig:
                 failed.append(f"reconnect failed: {exc}")
         if self.sim is not None and self.daq is None:
             self.sim.daq_stop()  # a simulated acquisition DAQ's waveform (the DAQ source's truth stays)
-        if self._watchdog is not None and not failed:
-            watchdog.release(self._watchdog)  # if we failed it stays armed and retries when we exit
-            self._watchdog = None
+        if self.guard is not None and not failed:
+            self.guard.release()  # if we failed it stays armed, and retries when we exit
+            self.guard = None
         return failed
 
     def close(self) -> None:
         gen = getattr(self, "generator", None)
         for closer in (getattr(getattr(self, "laser", None), "port", None), getattr(gen, "res", None),
-                       getattr(self, "daq", None), getattr(self, "monitor_inputs", None), self.sim):
+                       getattr(self, "daq", None), getattr(self, "monitor_inputs", None), self.sim, self.lock):
             try:
                 if closer is not None:
-                    closer.close()
+                    (closer.release if closer is self.lock else closer.close)()
             except Exception:  # noqa: BLE001
                 pass
+
+
+def sine_rate(seg: Segment, max_points: int | None) -> float:
+    """Sample rate for a sine segment rendered as one waveform: 200 points a cycle (DAQ), or as many
+    as ``max_points`` allow for the whole segment (a generator's arbitrary-waveform memory)."""
+    if max_points is None:
+        return min(100e3, 200.0 * seg.freq)
+    return min(ARB_MAX_RATE, (max_points - 2) / seg.duration)

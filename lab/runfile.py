@@ -1,16 +1,26 @@
-"""Reading run files: open safely (interrupted files included), summarise, and clear errors for
-corrupt, truncated and foreign files. Used by `lab inspect` and by the analysis commands."""
+"""Reading run files: open safely (interrupted and crash-flagged files included), summarise,
+verify checksums, and clear errors for corrupt, truncated and foreign files. Used by `lab inspect`
+and by the analysis commands.
+
+How a run ended is read in one place, :func:`ending`: the file's ``status`` datasets, else the
+sidecar ``<file>.status.json`` the recorder writes when the file could not take it, and the
+watchdog's log ``<file>.watchdog.log`` if a watchdog acted.
+"""
 
 from __future__ import annotations
 
+import json
 import os
 import socket
-from dataclasses import dataclass
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from .recorder import sidecar_path
+from .repair import open_flagged_copy
 from .schema import SAMPLES
 
 
@@ -34,15 +44,36 @@ def open_run(path: str | Path, mode: str = "r") -> h5py.File:
             raise RunFileError(f"{p}: an interrupted run file opens read-only ({first})") from None
         try:  # a writer that died in SWMR mode leaves a flag only SWMR readers accept
             f = h5py.File(p, "r", swmr=True)
-        except OSError as exc:  # (SWMR readers retry bad checksums: only reached for flagged files)
-            raise RunFileError(f"{p}: corrupt or truncated HDF5 file ({exc})") from None
-    if "schema_version" not in f.attrs or "samples" not in f:
+        except OSError:
+            try:  # a writer that died outside SWMR: read a copy with the flags cleared, as h5clear would
+                f = open_flagged_copy(p)
+            except (OSError, ValueError) as exc:
+                raise RunFileError(f"{p}: corrupt or truncated HDF5 file ({exc})") from None
+    try:
+        ok = "schema_version" in f.attrs and "samples" in f
+    except Exception:  # noqa: BLE001 - corrupt metadata
+        ok = False
+    if not ok:
         f.close()
         raise RunFileError(f"{p}: an HDF5 file, but not a run file of this lab (no schema_version or samples)")
     return f
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this pid exists (correct on POSIX and Windows; os.kill(pid, 0) on
+    Windows would send CTRL_C_EVENT)."""
+    if pid <= 0:
+        return False
+    if os.name == "nt":  # pragma: no cover - Windows
+        import ctypes
+
+        handle = ctypes.windll.kernel32.OpenProcess(0x1000, False, pid)  # PROCESS_QUERY_LIMITED_INFORMATION
+        if not handle:
+            return False
+        code = ctypes.c_ulong()
+        ctypes.windll.kernel32.GetExitCodeProcess(handle, ctypes.byref(code))
+        ctypes.windll.kernel32.CloseHandle(handle)
+        return code.value == 259  # STILL_ACTIVE
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -50,6 +81,52 @@ def _pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _text(v) -> str:
+    return v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v)
+
+
+@dataclass
+class Ending:
+    status: str  # completed, aborted, failed, running, interrupted
+    reason: str
+    end_time: str | None
+    watchdog: list[str] = field(default_factory=list)  # what a watchdog did, from its log
+
+
+def watchdog_log(path: str | Path) -> list[str]:
+    p = Path(path)
+    log = p.with_name(p.name + ".watchdog.log")
+    try:
+        return log.read_text(encoding="utf-8").splitlines() if log.exists() else []
+    except OSError:
+        return []
+
+
+def ending(f: h5py.File, path: str | Path) -> Ending:
+    st = f["status"] if "status" in f else None
+    status = _text(st["state"][()]) if st is not None else "?"
+    reason = _text(st["reason"][()]) if st is not None else ""
+    end = _text(st["end_time"][()]) if st is not None else ""
+    side = sidecar_path(path)
+    if side.exists():
+        try:
+            rec = json.loads(side.read_text(encoding="utf-8"))
+            status, reason, end = str(rec["status"]), str(rec["reason"]), str(rec.get("end_time", ""))
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    wd = watchdog_log(path)
+    if status == "running":
+        a = f.attrs
+        same_host = _text(a.get("writer_host", "")) == socket.gethostname()
+        if not (same_host and pid_alive(int(a.get("writer_pid", -1)))):
+            status = "interrupted"
+            reason = "the writer stopped before closing the file (crash or kill); samples up to the last flush"
+            trips = [line for line in wd if "TRIP" in line or "safe state" in line or "GAVE UP" in line]
+            if trips:
+                reason += "; watchdog: " + " | ".join(t.split(": ", 1)[-1] for t in trips)
+    return Ending(status, reason, end or None, wd)
 
 
 @dataclass
@@ -64,6 +141,8 @@ class RunSummary:
     start_time: str
     end_time: str | None
     duration: float  # s of samples
+    invalid_readings: int = 0  # laser readings that were not valid
+    watchdog: list[str] = field(default_factory=list)
 
     def to_json_dict(self) -> dict:
         return self.__dict__.copy()
@@ -80,17 +159,46 @@ def read_samples(f: h5py.File) -> dict[str, np.ndarray]:
 
 def summarise(path: str | Path) -> RunSummary:
     with open_run(path) as f:
-        a = f.attrs
-        status = str(a.get("status", "?"))
-        reason = str(a.get("reason", ""))
-        if status == "running":
-            same_host = str(a.get("writer_host", "")) == socket.gethostname()
-            if not (same_host and _pid_alive(int(a.get("writer_pid", -1)))):
-                status = "interrupted"
-                reason = "the writer stopped before closing the file (crash or kill); samples up to the last flush"
-        n = sample_count(f)
-        t = f["samples"]["time"]
-        duration = float(t[n - 1]) if n else 0.0
-        return RunSummary(str(path), status, reason, str(a.get("protocol_name", "")), str(a.get("protocol_kind", "")),
-                          n, {k: str(f["samples"][k].attrs.get("units", "?")) for k in f["samples"]},
-                          str(a.get("start_time", "")), str(a["end_time"]) if "end_time" in a else None, duration)
+        try:
+            e = ending(f, path)
+            a = f.attrs
+            n = sample_count(f)
+            t = f["samples"]["time"]
+            duration = float(t[n - 1]) if n else 0.0
+            invalid = int(np.count_nonzero(f["samples"]["laser_state"][:n])) if "laser_state" in f["samples"] else 0
+            return RunSummary(str(path), e.status, e.reason, _text(a.get("protocol_name", "")),
+                              _text(a.get("protocol_kind", "")), n,
+                              {k: _text(f["samples"][k].attrs.get("units", "?")) for k in f["samples"]},
+                              _text(a.get("start_time", "")), e.end_time, duration, invalid, e.watchdog)
+        except (OSError, KeyError, ValueError, TypeError, IndexError) as exc:
+            raise RunFileError(f"{path}: corrupt run file ({type(exc).__name__}: {exc})") from None
+
+
+def verify(path: str | Path) -> list[str]:
+    """Read every dataset in full, checking HDF5's checksums: the problems found (none: intact)."""
+    problems: list[str] = []
+    with open_run(path) as f:
+        names: list[str] = []
+        try:
+            f.visit(names.append)
+        except Exception as exc:  # noqa: BLE001
+            return [f"the file's index cannot be walked ({type(exc).__name__}: {exc})"]
+        for name in names:
+            try:
+                obj = f[name]
+                dict(obj.attrs)
+                if isinstance(obj, h5py.Dataset):
+                    obj[()]
+                    if obj.name.startswith("/samples/") and obj.fletcher32 is False:
+                        problems.append(f"{name}: no checksum (written before schema 2.0)")
+            except Exception as exc:  # noqa: BLE001 - any failure to read is a finding
+                problems.append(f"{name}: {type(exc).__name__}: {exc}")
+        try:
+            dict(f.attrs)
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"root attributes: {type(exc).__name__}: {exc}")
+    return problems
+
+
+def warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr)

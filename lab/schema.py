@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "2.0"
 
 
 @dataclass(frozen=True)
@@ -20,8 +20,6 @@ class Field:
 
 ROOT_ATTRS: tuple[Field, ...] = (
     Field("schema_version", "", "str", f"layout version ({SCHEMA_VERSION})"),
-    Field("status", "", "str", "`running` while writing; `completed`, `aborted` or `failed` at the end"),
-    Field("reason", "", "str", "why the run ended (a protocol's end, a stop criterion, an interlock, an error)"),
     Field("protocol", "", "str", "the protocol file's text"),
     Field("protocol_name", "", "str", "the protocol's name"),
     Field("protocol_kind", "", "str", "`bending_ramp`, `sinusoid` or `step_hold`"),
@@ -31,11 +29,18 @@ ROOT_ATTRS: tuple[Field, ...] = (
     Field("software_version", "", "str", "version of this software"),
     Field("run_id", "", "str", "unique id of the run"),
     Field("start_time", "", "str", "ISO 8601, UTC"),
-    Field("end_time", "", "str", "ISO 8601, UTC (absent while running or after a crash)"),
     Field("clock", "", "str", "`real` or `virtual` (simulated bench)"),
     Field("flush_interval", "s", "f8", "samples reach the disk at least this often"),
     Field("writer_pid", "", "i8", "process id of the writer (inspect uses it to tell running from interrupted)"),
     Field("writer_host", "", "str", "host name of the writer"),
+)
+
+REASON_BYTES = 4096
+STATUS: tuple[Field, ...] = (
+    Field("state", "", "S16", "`running` while writing; `completed`, `aborted` or `failed` at the end"),
+    Field("reason", "", f"S{REASON_BYTES}", "why the run ended (a protocol's end, a stop criterion, an interlock, "
+          "an error), UTF-8"),
+    Field("end_time", "", "S40", "ISO 8601, UTC (empty while running or after a crash)"),
     Field("n_samples", "", "i8", "samples written (set at the end)"),
     Field("peak_command", "V", "f8", "largest voltage command of the run (set at the end)"),
 )
@@ -71,12 +76,17 @@ def markdown() -> str:
            "While the run goes on the file is in SWMR mode and samples are flushed at least every",
            "`flush_interval` seconds. After a crash or `kill -9` it still opens (with h5py:",
            "`h5py.File(path, 'r', swmr=True)`; `lab inspect` does this itself) and holds every sample up to",
-           "the last flush; its `status` stays `running` and `lab inspect` reports it as interrupted.",
+           "the last flush; its `status/state` stays `running` and `lab inspect` reports it as interrupted.",
            "The sample count is the length of the shortest dataset in `samples` (the datasets are",
            "extended together; a kill between two extensions leaves at most one flush uneven).", "",
            "## Root attributes", ""]
     out += table(ROOT_ATTRS, "attribute")
-    out += ["", "## Group `samples` (equal-length 1-D datasets, chunked, extendable)", ""]
+    out += ["", "## Group `status` (scalar datasets, written at the end of the run like any sample)", "",
+            "Written under SWMR, so a concurrent reader cannot block the end of a run, and allocated when",
+            "the file is created, so a full disk cannot. If the file could not take the ending, it is in",
+            "the sidecar `<file>.status.json`; a watchdog's actions are in `<file>.watchdog.log`.", ""]
+    out += table(STATUS, "dataset")
+    out += ["", "## Group `samples` (equal-length 1-D datasets, chunked, extendable, fletcher32 checksums)", ""]
     out += table(SAMPLES, "dataset")
     out += ["", "## Group `events`", ""]
     out += table(EVENTS, "dataset")

@@ -1,71 +1,212 @@
-"""A dead-man's switch for software-set levels: if the run process dies, the generator goes safe.
+"""The dead-man's switch: a separate process that makes the source safe when the run stops answering.
 
-Started by the rig when it arms a hardware bench: a separate process that holds a pipe from the run.
-When the pipe closes without the word "done" (the run process was killed, even with SIGKILL), it
-opens the generator itself and sends output off and 0 V (or, for a DAQ source, writes 0 V to its
-AO line). Hardware-timed waveforms end at 0 V on their own; this covers the levels set from
-software (staircase steps, holds).
+Started by :class:`lab.guard.Guard` when a hardware bench is armed, in isolated mode from this
+package's own directory (never from the working directory, so a user's ``lab.py`` cannot stand in
+for it), with its imports done and the source's connection tested before it says ``ready``.
+
+While the run is energised it sends ``beat`` lines on the watchdog's stdin at 20 Hz and the
+watchdog answers ``ack`` (so the run can tell a dead or stopped watchdog). The watchdog trips when
+
+- no beat arrives for ``timeout`` seconds (a run that is hung, deadlocked or stopped), or
+- the pipe closes without ``done`` (the run process died, even with SIGKILL).
+
+A trip latches: the watchdog says ``tripped <reason>`` to the run, ends the run process (SIGKILL:
+a stopped or hung process still holds its instruments, and must never resume commanding them),
+waits until it has exited, then applies the safe state on a fresh connection (generator: output
+off and 0 V; DAQ: 0 V on the AO line), retrying with back-off for ``window`` seconds. Everything it
+does goes, with times, to the log file beside the run file (``<run>.watchdog.log``).
 """
 
 from __future__ import annotations
 
-import subprocess
+import json
+import os
+import queue
+import signal
 import sys
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable
+
+EOF = b""
 
 
-def spawn(address: str, channel: int) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "lab.watchdog", address, str(channel)], stdin=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+class Log:
+    """Append-only log, one line per event, flushed at once (it must survive whatever follows)."""
 
-
-def spawn_daq(device: str, channel: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "lab.watchdog", "--daq", device, channel], stdin=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-
-
-def release(proc: subprocess.Popen) -> None:
-    """The run ended cleanly and made the bench safe itself: stand the watchdog down."""
-    try:
-        proc.stdin.write(b"done\n")
-        proc.stdin.close()
-        proc.wait(timeout=5)
-    except (OSError, ValueError, subprocess.TimeoutExpired):
-        proc.kill()
-
-
-def _zero_daq(device: str, channel: str) -> None:
-    """0 V on the AO line through a fresh task (the dead run's tasks are released with its process)."""
-    import nidaqmx
-
-    with nidaqmx.Task() as t:
-        t.ao_channels.add_ao_voltage_chan(f"{device}/{channel}")
-        t.write(0.0, auto_start=True)
-
-
-def main(argv: list[str]) -> int:
-    data = sys.stdin.buffer.read()  # returns when the run process closes the pipe or dies
-    if b"done" in data:
-        return 0
-    if argv[0] == "--daq":
-        for _ in range(3):
+    def __init__(self, path: str | None):
+        self._f = None
+        if path:
             try:
-                _zero_daq(argv[1], argv[2])
-                return 0
-            except Exception:  # noqa: BLE001 - keep trying: this is the last line of defence
-                continue
-        return 1
-    address, channel = argv[0], int(argv[1])
+                self._f = open(path, "a", encoding="utf-8", buffering=1)
+            except OSError:
+                self._f = None
+
+    def __call__(self, message: str) -> None:
+        line = f"{datetime.now(timezone.utc).isoformat(timespec='milliseconds')} watchdog[{os.getpid()}]: {message}"
+        if self._f is not None:
+            try:
+                self._f.write(line + "\n")
+                return
+            except OSError:
+                pass
+        try:
+            sys.stderr.write(line + "\n")
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+
+
+def _generator_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:
+    """(test, safe) for a SCPI generator: everything imported and a resource manager open now."""
+    import pyvisa
+
     from drivers.function_generator import FunctionGenerator
     from drivers.visa import open_resource
 
-    for _ in range(3):
+    rm = pyvisa.ResourceManager(spec.get("visa_library", "@py"))
+
+    def connect() -> FunctionGenerator:
+        return FunctionGenerator(open_resource(spec["address"], timeout_ms=1000, rm=rm), channel=int(spec["channel"]))
+
+    def test() -> None:
+        gen = connect()
+        gen.res.close()
+
+    def safe() -> list[str]:
+        gen = connect()
         try:
-            gen = FunctionGenerator(open_resource(address, timeout_ms=2000), channel=channel)
-            if not gen.safe_state():
-                return 0
-        except Exception:  # noqa: BLE001 - keep trying: this is the last line of defence
+            failed = gen.safe_state()
+            if not failed and gen.query(f"{gen.dialect.outp(gen.channel)}?") not in ("0", "OFF"):
+                failed = ["the output still reads on"]
+            return failed
+        finally:
+            try:
+                gen.res.close()
+            except Exception:  # noqa: BLE001
+                pass
+    return test, safe
+
+
+def _daq_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:
+    """(test, safe) for a DAQ AO line: 0 V through a fresh task (the dead run's tasks died with it)."""
+    from drivers.daq import import_nidaqmx
+
+    nidaqmx = import_nidaqmx(spec["device"])
+    line = f"{spec['device']}/{spec['channel']}"
+
+    def test() -> None:
+        import_nidaqmx(spec["device"])
+
+    def safe() -> list[str]:
+        with nidaqmx.Task() as t:
+            t.ao_channels.add_ao_voltage_chan(line)
+            t.write(0.0, auto_start=True)
+        return []
+    return test, safe
+
+
+SOURCES = {"generator": _generator_safe, "daq": _daq_safe}
+
+
+def make_safe(safe: Callable[[], list[str]], log: Log, window: float, first_delay: float = 0.02) -> bool:
+    """Apply the safe state, retrying on fresh connections with back-off for ``window`` seconds."""
+    t0 = time.monotonic()
+    delay, attempt = first_delay, 0
+    while True:
+        attempt += 1
+        try:
+            failed = safe()
+            if not failed:
+                log(f"safe state confirmed (attempt {attempt}, {time.monotonic() - t0:.3f} s after the trip)")
+                return True
+            log(f"attempt {attempt}: safe state incomplete: {'; '.join(failed)}")
+        except Exception as exc:  # noqa: BLE001 - the last line of defence keeps trying
+            log(f"attempt {attempt}: {type(exc).__name__}: {exc}")
+        if time.monotonic() + delay > t0 + window:
+            log(f"GAVE UP after {attempt} attempts over {time.monotonic() - t0:.1f} s: SAFE STATE NOT CONFIRMED")
+            return False
+        time.sleep(delay)
+        delay = min(2 * delay, 0.5)
+
+
+def _end_run(run_pid: int, log: Log) -> None:
+    """SIGKILL the run if it is still alive, and wait (≤ 1 s) until it has exited.
+
+    The watchdog is the run's child: while ``getppid()`` is the run, the run has not exited; once it
+    has, the watchdog is re-parented, so a recycled pid is never signalled.
+    """
+    if os.getppid() == run_pid:
+        try:
+            os.kill(run_pid, signal.SIGKILL if hasattr(signal, "SIGKILL") else signal.SIGTERM)
+            log(f"run process {run_pid} killed")
+        except OSError as exc:
+            log(f"could not kill the run process {run_pid}: {exc}")
+    end = time.monotonic() + 1.0
+    while os.name == "posix" and os.getppid() == run_pid and time.monotonic() < end:
+        time.sleep(0.002)
+
+
+def _read_lines(stream, q: queue.Queue) -> None:
+    while True:
+        try:
+            line = stream.readline()
+        except (OSError, ValueError):
+            line = EOF
+        q.put(line.strip() if line else EOF)
+        if not line:
+            return
+
+
+def _say(message: str) -> None:
+    try:
+        sys.stdout.write(message + "\n")
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: list[str]) -> int:
+    spec = json.loads(argv[0])
+    log = Log(spec.get("log"))
+    timeout, window, run_pid = float(spec["timeout"]), float(spec["window"]), int(spec["run_pid"])
+    try:
+        test, safe = SOURCES[spec["source"]["kind"]](spec["source"])
+        test()
+    except Exception as exc:  # noqa: BLE001 - the run refuses to arm, and says why
+        _say(f"error {type(exc).__name__}: {exc}")
+        log(f"not started: {type(exc).__name__}: {exc}")
+        return 3
+    q: queue.Queue = queue.Queue()
+    threading.Thread(target=_read_lines, args=(sys.stdin.buffer, q), daemon=True).start()
+    log(f"armed for run process {run_pid}: heartbeat timeout {timeout:g} s, source {spec['source']}")
+    _say(f"ready {Path(__file__).resolve()}")
+    last = time.monotonic()
+    while True:
+        try:
+            msg = q.get(timeout=min(0.01, timeout / 10))
+        except queue.Empty:
+            msg = None
+        now = time.monotonic()
+        if msg == b"beat":
+            last = now
+            _say("ack")
             continue
-    return 1
+        if msg == b"done":
+            log("released: the run made the bench safe itself")
+            return 0
+        if msg is EOF or (msg is not None and msg == EOF):
+            reason = "the run's pipe closed without a release (the run process died)"
+        elif now - last > timeout:
+            reason = f"no heartbeat for {now - last:.3f} s (timeout {timeout:g} s): the run is hung or stopped"
+        else:
+            continue
+        log(f"TRIP: {reason}")
+        _say(f"tripped {reason}")
+        _end_run(run_pid, log)
+        return 0 if make_safe(safe, log, window) else 1
 
 
 if __name__ == "__main__":

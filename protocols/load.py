@@ -105,7 +105,8 @@ class _Reader:
 
 def _stop(r: _Reader, doc: dict) -> StopCriteria:
     t = r.table(doc, "stop", required=False)
-    r.unknown(t, "stop", {"on_breakdown", "current_trip", "laser_invalid_streak", "monitor_tolerance", "settle_time"})
+    r.unknown(t, "stop", {"on_breakdown", "current_trip", "laser_invalid_streak", "monitor_tolerance", "settle_time",
+                          "laser_link_streak", "min_valid_fraction", "prompt_timeout"})
     d = StopCriteria()
     return StopCriteria(
         on_breakdown=r.flag(t, "stop", "on_breakdown", d.on_breakdown),
@@ -114,6 +115,10 @@ def _stop(r: _Reader, doc: dict) -> StopCriteria:
                                    hi=1_000_000, integer=True),
         monitor_tolerance=r.num(t, "stop", "monitor_tolerance", default=d.monitor_tolerance, lo=0, lo_open=True, hi=1.0),
         settle_time=r.num(t, "stop", "settle_time", default=d.settle_time, lo=0, hi=60.0),
+        laser_link_streak=r.num(t, "stop", "laser_link_streak", default=d.laser_link_streak, lo=1, hi=1_000_000,
+                                integer=True),
+        min_valid_fraction=r.num(t, "stop", "min_valid_fraction", default=d.min_valid_fraction, lo=0, hi=1.0),
+        prompt_timeout=r.num(t, "stop", "prompt_timeout", default=d.prompt_timeout, lo=0, lo_open=True, hi=86400.0),
     )
 
 

@@ -23,6 +23,9 @@ class StopCriteria:
     laser_invalid_streak: int = 25  # stop after this many consecutive invalid/over-range readings
     monitor_tolerance: float = 0.05  # fraction of the command (plus 50 V) the monitor may depart
     settle_time: float = 0.02  # s after a level change before the monitor is compared
+    laser_link_streak: int = 10  # fail after this many consecutive readings lost on the link
+    min_valid_fraction: float = 0.5  # fail if fewer laser readings than this are valid (0: no minimum)
+    prompt_timeout: float = 600.0  # s an operator prompt may wait (at 0 V) before the run is aborted
 
 
 @dataclass(frozen=True)

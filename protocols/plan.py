@@ -4,7 +4,10 @@ Segment kinds:
 - ``level``: a level set from software and held (the staircase, holds, rests). If the host died
   during one, the level would stay on (the run engine's watchdog and safe state cover this).
 - ``waveform``: a hardware-timed waveform that starts and ends at 0 V (the continuous ramp).
-- ``sine``: a hardware-timed burst of whole cycles starting and ending at the low level.
+- ``sine``: a hardware-timed burst of whole cycles. With a low level of 0 V it starts and rests at
+  0 V; with a raised low level it ramps from 0 V to the low level first and back to 0 V after the
+  last cycle (``ramp`` seconds each), inside the same hardware-timed waveform, so that every
+  waveform ends at 0 V by itself.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from .model import BendingRamp, Protocol, SinusoidDrive, StepHold
 
 BASELINE_RATE = 20.0  # Hz: samples during the 0 V baseline
 ARB_MAX_POINTS = 65536
+SINE_RAMP = 0.1  # s from 0 V to a raised low level, and back, around a sine drive
+ARB_MIN_POINTS_PER_CYCLE = 50  # a sine played as an arbitrary waveform needs at least this many
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,7 @@ class Segment:
     low: float = 0.0  # V (sine)
     high: float = 0.0  # V (sine)
     cycles: int = 0  # (sine)
+    ramp: float = 0.0  # s (sine): 0 V to the low level before the cycles, and back after them
     laser_distance: float | None = None  # m, where the spot is during this segment
     move_laser: bool = False  # the operator moves the spot to laser_distance before this segment
 
@@ -44,9 +50,22 @@ class Segment:
         if self.kind == "waveform":
             k = np.clip((t * self.wave_rate).astype(np.int64), 0, self.wave.size - 1)
             return self.wave[k]
-        phase = 2 * np.pi * self.freq * t
-        v = self.low + (self.high - self.low) * 0.5 * (1 - np.cos(phase))
-        return np.where(t < self.cycles / self.freq, v, self.low)
+        r, span = self.ramp, self.cycles / self.freq
+        tt = t - r
+        v = self.low + (self.high - self.low) * 0.5 * (1 - np.cos(2 * np.pi * self.freq * tt))
+        if r <= 0:
+            return np.where(tt < span, v, self.low)
+        v = np.where(tt < 0, self.low * np.clip(t / r, 0, 1), v)
+        return np.where(tt < span, v, self.low * np.clip(1 - (tt - span) / r, 0, 1))
+
+    def render(self, rate: float) -> np.ndarray:
+        """The whole segment sampled at ``rate`` (sine and waveform), from its start to its rest at 0 V."""
+        if self.kind == "waveform":
+            return self.wave
+        n = int(round(self.duration * rate))
+        v = self.command(np.arange(n + 1) / rate)
+        v[-1] = 0.0 if self.ramp > 0 else self.low  # whole cycles: the last sample is the rest level exactly
+        return v
 
     @property
     def peak(self) -> float:
@@ -94,9 +113,10 @@ def _drive(p: SinusoidDrive) -> list[Segment]:
     for f in p.frequencies:
         settle_cycles = math.ceil(p.settle_time * f)
         n = settle_cycles + p.cycles_at(f)
-        dur = n / f
+        ramp = SINE_RAMP if p.low_voltage > 0 else 0.0
+        dur = n / f + 2 * ramp
         segs.append(Segment("sine", dur, _times(dur, p.sample_rate), f"{f:g} Hz", freq=f, low=p.low_voltage,
-                            high=p.high_voltage, cycles=n))
+                            high=p.high_voltage, cycles=n, ramp=ramp))
         if p.rest_time > 0:
             segs.append(Segment("level", p.rest_time, _times(p.rest_time, p.sample_rate), "rest 0 V", 0.0))
     return segs

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import os
 import signal
 import sys
@@ -176,14 +177,19 @@ def test_nidaqmx_source_lost_device_is_typed_and_reported(fake_nidaqmx):
     assert failures and "0 V" in failures[-1]
 
 
-def test_watchdog_zeroes_the_daq_line_when_the_run_dies(fake_nidaqmx, monkeypatch):
+def test_watchdog_zeroes_the_daq_line_when_the_run_dies(fake_nidaqmx, monkeypatch, tmp_path):
+    """In-process, against the recording fake: EOF on the pipe trips, ``done`` stands down.
+    (run_pid -1 is nobody's parent: nothing is killed.) The real-process tests are in test_crash."""
+    spec = json.dumps({"source": {"kind": "daq", "device": "Dev1", "channel": "ao0"}, "run_pid": -1,
+                       "timeout": 0.4, "window": 2.0, "log": str(tmp_path / "wd.log")})
     fake_nidaqmx.level = 4.0
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"")))  # the pipe closed without "done"
-    assert watchdog.main(["--daq", "Dev1", "ao0"]) == 0
+    assert watchdog.main([spec]) == 0
     assert fake_nidaqmx.level == 0.0
+    assert "TRIP" in (tmp_path / "wd.log").read_text() and "safe state confirmed" in (tmp_path / "wd.log").read_text()
     fake_nidaqmx.level = 4.0
-    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"done\n")))  # a clean end: stand down
-    assert watchdog.main(["--daq", "Dev1", "ao0"]) == 0
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"beat\ndone\n")))  # a clean end: stand down
+    assert watchdog.main([spec]) == 0
     assert fake_nidaqmx.level == 4.0
 
 
@@ -222,7 +228,8 @@ def test_ni_monitors_feed_the_breakdown_stop(tmp_path, fake_nidaqmx):
     assert ("ai_chan", "Dev1/ai0", {"min_val": -10.0, "max_val": 10.0}) in fake_nidaqmx.log
     assert ("ai_chan", "Dev1/ai1", {"min_val": -10.0, "max_val": 10.0}) in fake_nidaqmx.log
     s = read_samples(h5py.File(path, "r"))
-    assert fake_nidaqmx.log.count(("read",)) == len(s["time"])  # one on-demand read per sample
+    reads = fake_nidaqmx.log.count(("read",))  # one on-demand read per sample, and the interlock's own ticks
+    assert reads >= len(s["time"]) and reads >= 20 * s["time"][-1] * 0.9  # interlocks at >= 20 Hz
     held = s["voltage_command"] == 3000.0
     assert np.median(s["voltage_monitor"][held]) == pytest.approx(3000.0, rel=0.01)
 

@@ -205,8 +205,12 @@ def test_every_dataset_has_units_and_the_file_explains_itself(tmp_path):
     with h5py.File(path, "r") as f:
         for name, d in f["samples"].items():
             assert "units" in d.attrs, name
-        for key in ("protocol", "bench", "actuator", "instruments", "software_version", "start_time", "end_time"):
+        for key in ("protocol", "bench", "actuator", "instruments", "software_version", "start_time"):
             assert key in f.attrs, key
+        assert f["status/state"][()] == b"completed" and f["status/end_time"][()]
+        for name, d in f["status"].items():
+            assert "units" in d.attrs, name
+        assert all(d.fletcher32 for d in f["samples"].values())  # checksummed sample chunks
 
 
 def test_an_existing_file_is_never_overwritten(tmp_path):

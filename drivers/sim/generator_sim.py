@@ -13,7 +13,6 @@ new function plays at once on an open output.
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .faults import Faults
+from .scpi_server import ScpiServer
 
 INF_LOAD = 9.9e37
 LONG = {"SOURCE": "SOUR", "OUTPUT": "OUTP", "FUNCTION": "FUNC", "FREQUENCY": "FREQ", "VOLTAGE": "VOLT",
@@ -58,7 +58,7 @@ class Channel:
         return 1.0 if self.load >= 1e37 else (self.load + 50.0) / self.load
 
 
-class GeneratorSimulator:
+class GeneratorSimulator(ScpiServer):
     """Serve SCPI on 127.0.0.1; ``address`` is the VISA resource string for pyvisa-py."""
 
     def __init__(self, clock: Callable[[], float] | None = None, idn: str = "Agilent Technologies,33522B,SIM0001,4.00",
@@ -72,16 +72,14 @@ class GeneratorSimulator:
         self._lock = threading.Lock()
         self._visa_error_done = False
         self._dropped = False
-        self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._srv.bind(("127.0.0.1", 0))
-        self._srv.listen(4)
-        self.port = self._srv.getsockname()[1]
-        self.address = f"TCPIP0::127.0.0.1::{self.port}::SOCKET"
-        self._stop = threading.Event()
-        self._conns: list[socket.socket] = []
-        self._thread = threading.Thread(target=self._accept, name="scpi-sim", daemon=True)
-        self._thread.start()
+        super().__init__("scpi-sim")
+
+    def should_drop(self) -> bool:
+        f = self.faults
+        if f.generator_disconnect_at is not None and not self._dropped and self.clock() >= f.generator_disconnect_at:
+            self._dropped = True  # one drop, like a network glitch: a new connection works
+            return True
+        return False
 
     # ---- physics: what the amplifier input sees ----
     def output_voltage(self, t: float, channel: int = 1) -> float:
@@ -115,67 +113,6 @@ class GeneratorSimulator:
             k = int((t - c.changed_at) * c.srate) % wave.size
             return scale(wave[k])
         return c.offset
-
-    # ---- server ----
-    def close(self) -> None:
-        self._stop.set()
-        for s in self._conns + [self._srv]:
-            try:
-                s.close()
-            except OSError:
-                pass
-        self._thread.join(timeout=2)
-
-    def __enter__(self) -> "GeneratorSimulator":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _accept(self) -> None:
-        try:
-            self._srv.settimeout(0.1)
-        except OSError:  # closed before this thread started
-            return
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._srv.accept()
-            except (socket.timeout, OSError):
-                continue
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._conns.append(conn)
-            threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
-
-    def _serve(self, conn: socket.socket) -> None:
-        buf = b""
-        conn.settimeout(0.1)
-        while not self._stop.is_set():
-            if (self.faults.generator_disconnect_at is not None and not self._dropped
-                    and self.clock() >= self.faults.generator_disconnect_at):
-                self._dropped = True  # one drop, like a network glitch: a new connection works
-                conn.close()
-                return
-            try:
-                data = conn.recv(65536)
-            except socket.timeout:
-                continue
-            except OSError:
-                return
-            if not data:
-                return
-            if hasattr(socket, "TCP_QUICKACK"):  # ack at once, or the client's Nagle waits 40 ms
-                try:
-                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_QUICKACK, 1)
-                except OSError:
-                    pass
-            buf += data
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                for reply in self.handle(line.decode("ascii", "replace").strip()):
-                    try:
-                        conn.sendall(reply.encode() + b"\n")
-                    except OSError:
-                        return
 
     # ---- SCPI ----
     def handle(self, line: str) -> list[str]:

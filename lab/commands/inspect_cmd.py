@@ -5,27 +5,40 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..runfile import summarise
+from ..runfile import summarise, verify
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("inspect", help="status, reason, protocol and sample count of a run file")
     p.add_argument("file")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--verify", action="store_true",
+                   help="read every dataset and check its checksum; exit 1 if the file is not intact")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     s = summarise(args.file)
+    problems = verify(args.file) if args.verify else None
     if args.json:
-        print(json.dumps(s.to_json_dict()))
-        return 0
+        doc = s.to_json_dict()
+        if problems is not None:
+            doc["intact"], doc["problems"] = not problems, problems
+        print(json.dumps(doc))
+        return 1 if problems else 0
     print(f"file:      {s.path}")
     print(f"status:    {s.status}")
     print(f"reason:    {s.reason}")
     print(f"protocol:  {s.protocol_name} ({s.protocol_kind})")
     print(f"samples:   {s.samples} over {s.duration:.3f} s")
+    if s.invalid_readings:
+        print(f"warning:   {s.invalid_readings} of {s.samples} laser readings invalid or over range")
     print(f"started:   {s.start_time}")
     print(f"ended:     {s.end_time or '(not closed)'}")
     print("datasets:  " + ", ".join(f"{k} [{u}]" for k, u in s.datasets.items()))
-    return 0
+    for line in s.watchdog:
+        print(f"watchdog:  {line}")
+    if problems is not None:
+        print("verify:    intact (every dataset read, checksums match)" if not problems else
+              "verify:    NOT INTACT:\n" + "\n".join(f"           {p}" for p in problems))
+    return 1 if problems else 0

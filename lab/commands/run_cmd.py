@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -16,7 +17,8 @@ from protocols.validate import validate
 
 from ..config import load_bench
 from ..engine import run
-from ..recorder import Recorder, new_run_path
+from ..operator import ConsoleOperator
+from ..recorder import Recorder, new_run_path, planned_bytes
 from ..rig import Rig
 
 
@@ -56,19 +58,28 @@ class Progress:
         self.bar.close()
 
 
-def _hardware_operator(distance: float) -> None:
-    input(f"Move the laser spot to {distance * 1e3:.4g} mm from the clamp, then press Enter (Ctrl-C aborts) ")
-
-
 def _confirm_arm(cfg, args) -> bool:
     if cfg.kind != "hardware" or args.arm:
         return True
     if not sys.stdin.isatty():
         raise SafetyError("refusing to energise real hardware: give --arm, or run interactively to confirm")
-    answer = input(f"This will energise {cfg.name} up to {cfg.limit_voltage / 1e3:.4g} kV. Type ARM to go on: ")
+    try:
+        answer = input(f"This will energise {cfg.name} up to {cfg.limit_voltage / 1e3:.4g} kV. Type ARM to go on: ")
+    except (EOFError, KeyboardInterrupt):
+        raise SafetyError("not armed: the confirmation was not typed") from None
     if answer.strip() != "ARM":
         raise SafetyError("not armed: the confirmation was not typed")
     return True
+
+
+def _check_space(out: Path, plan) -> None:
+    """Refuse before arming when the output folder cannot hold the run's file."""
+    need = planned_bytes(plan_samples(plan), 4 * len(plan) + 16)
+    out.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(out).free
+    if free < need:
+        raise OSError(f"{out}: {free / 1e6:.1f} MB free, the run's file needs up to {need / 1e6:.1f} MB: "
+                      "free some space or choose another --out")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -82,8 +93,9 @@ def main(args: argparse.Namespace) -> int:
     for w in warnings:
         print(f"note: {w}", file=sys.stderr)
     armed = _confirm_arm(cfg, args)
+    _check_space(Path(args.out), plan)
     path = new_run_path(args.out, protocol.name)
-    rig = Rig(cfg, operator=None if cfg.kind == "simulated" else _hardware_operator)
+    rig = Rig(cfg, operator=None if cfg.kind == "simulated" else ConsoleOperator())
     try:
         meta = {"protocol": ptext, "protocol_name": protocol.name, "protocol_kind": protocol.kind,
                 "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": json.dumps(rig.identities)}

@@ -1,0 +1,59 @@
+"""A SCPI multichannel voltmeter simulator (Keysight DAQ970A/34970A-style scan of two channels).
+
+Serves the amplifier's voltage and current monitors, read by ``drivers.scpi_meter.ScpiMonitors``:
+``CONF:VOLT:DC (@101,102)``, ``ROUT:SCAN (@101,102)``, ``READ?`` answering the scanned channels
+in order as ``+1.234E+00,+5.678E-03``. ``read`` returns monitor volts by channel name.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+from typing import Callable
+
+from .scpi_server import ScpiServer
+
+CHANNELS = re.compile(r"\(@([0-9,:\s]+)\)")
+
+
+class MeterSimulator(ScpiServer):
+    def __init__(self, read: Callable[[], dict[str, float]], idn: str = "Keysight Technologies,DAQ970A,SIM0002,A.03"):
+        self.read = read
+        self.idn = idn
+        self.scan: list[str] = []
+        self.errors: list[str] = []
+        self.log: list[str] = []
+        self._lock = threading.Lock()
+        super().__init__("meter-sim")
+
+    def handle(self, line: str) -> list[str]:
+        out = []
+        for cmd in filter(None, (c.strip() for c in line.split(";"))):
+            with self._lock:
+                self.log.append(cmd)
+                r = self._execute(cmd)
+            if r is not None:
+                out.append(r)
+        return out
+
+    def _execute(self, cmd: str) -> str | None:
+        head = cmd.split(" ", 1)[0].upper()
+        m = CHANNELS.search(cmd)
+        if head == "*IDN?":
+            return self.idn
+        if head in ("*RST", "*CLS"):
+            self.scan, self.errors = ([] if head == "*RST" else self.scan), []
+            return None
+        if head in ("SYST:ERR?", "SYSTEM:ERROR?"):
+            return self.errors.pop(0) if self.errors else '+0,"No error"'
+        if head.startswith(("CONF", "ROUT:SCAN")) and m:
+            self.scan = [c.strip() for c in m.group(1).split(",")]
+            return None
+        if head == "READ?":
+            if not self.scan:
+                self.errors.append('-221,"Settings conflict; empty scan list"')
+                return "+9.91000000E+37"
+            values = self.read()
+            return ",".join(f"{values.get(ch, float('nan')):+.8E}" for ch in self.scan)
+        self.errors.append(f'-113,"Undefined header; {cmd[:40]}"')
+        return None

@@ -1,0 +1,100 @@
+"""`lab sim serve`: the simulated rig in its own process, seen by `lab run` as hardware.
+
+Hosts the generator (TCP, 127.0.0.1 only), the LK-G3000 (pty) and the amplifier's monitors (a SCPI
+voltmeter), writes a hardware bench file pointing at them (runs on it need --arm, like any
+hardware), and appends the amplifier's true output to a truth file (JSON lines). Stops on SIGTERM
+or Ctrl-C. SIGUSR1 makes the generator drop its connections and refuse new ones for
+--refuse-seconds (a generator that reboots or a network glitch, for rehearsing the watchdog).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from ..config import load_bench
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sim", help="the simulated rig as a separate process (lab sim serve)",
+                       description="Host the simulated rig in its own process, reachable as hardware.")
+    ss = p.add_subparsers(dest="sim_command", required=True)
+    s = ss.add_parser("serve", help="serve the simulated rig's instruments until SIGTERM")
+    s.add_argument("--bench", help="simulated bench TOML (default: the embedded simulated bench)")
+    s.add_argument("--write-bench", required=True, help="write the hardware bench file for the served rig here")
+    s.add_argument("--truth", help="append the amplifier's true output here (JSON lines)")
+    s.add_argument("--refuse-seconds", type=float, default=1.0,
+                   help="on SIGUSR1 the generator refuses connections this long (default 1 s)")
+    s.set_defaults(func=main)
+
+
+def hardware_bench_text(cfg, rig) -> str:
+    a = cfg.amplifier
+    from drivers.sim.served_rig import CURRENT_CHANNEL, VOLTAGE_CHANNEL
+
+    return f"""# Written by `lab sim serve` (pid {os.getpid()}): the simulated rig seen as hardware.
+[bench]
+name = "served simulated rig (pid {os.getpid()})"
+kind = "hardware"
+
+[amplifier]
+gain = {a.gain!r}
+polarity = {a.polarity}
+max_output = {a.max_output!r}
+limit_voltage = {cfg.limit_voltage!r}
+voltage_monitor = {a.voltage_monitor!r}
+current_monitor = {a.current_monitor!r}
+
+[source]
+kind = "generator"
+address = "{rig.generator_address}"
+channel = 1
+
+[laser]
+port = "{rig.laser_port}"
+baud = {cfg.laser["baud"]}
+unit = {cfg.laser["unit"]!r}
+full_scale = {cfg.laser["full_scale"]!r}
+surface = "{cfg.laser["surface"]}"
+
+[monitors]
+kind = "scpi"
+address = "{rig.meter_address}"
+voltage_channel = "{VOLTAGE_CHANNEL}"
+current_channel = "{CURRENT_CHANNEL}"
+
+{cfg.actuator.to_toml()}"""
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = load_bench(args.bench)
+    if cfg.kind != "simulated":
+        raise ValueError(f"{cfg.path}: lab sim serve needs a simulated bench (bench.kind = \"simulated\")")
+    if not args.refuse_seconds >= 0:
+        raise ValueError("--refuse-seconds: must be >= 0")
+    from drivers.sim.served_rig import ServedRig
+
+    from ..rig import sim_settings
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    rig = ServedRig(sim_settings(cfg, paced=True), truth=args.truth)
+    try:
+        if hasattr(signal, "SIGUSR1"):
+            signal.signal(signal.SIGUSR1, lambda *_: rig.refuse_generator(args.refuse_seconds))
+        out = Path(args.write_bench)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(hardware_bench_text(cfg, rig), encoding="utf-8")
+        os.replace(tmp, out)  # appears whole: a reader never sees half a bench file
+        print(f"lab sim serve: generator {rig.generator_address}, laser {rig.laser_port}, monitors "
+              f"{rig.meter_address}; bench file {out}", file=sys.stderr, flush=True)
+        while not stop.wait(0.1):
+            pass
+    finally:
+        rig.close()
+    return 0
