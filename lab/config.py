@@ -11,6 +11,7 @@ from typing import Any
 from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping, load_actuator
 from drivers.sim.faults import Faults
 from drivers.trek import TrekSpec
+from protocols.plan import ARB_MAX_POINTS
 from protocols.validate import BenchLimits
 
 BENCHES = Path(__file__).parent / "benches"
@@ -47,6 +48,7 @@ class BenchConfig:
             limit_voltage=self.limit_voltage, gain=a.gain, source_range=(lo, hi) if a.polarity > 0 else (-hi, lo),
             slew_rate=a.slew_rate, dc_current=a.dc_current, peak_current=a.peak_current, rms_current=a.rms_current,
             source_load=str(self.source.get("load", "INF")), arb_supported=True,
+            arb_max_points=None if self.source["kind"] == "daq" else ARB_MAX_POINTS,
             laser_rate=(0.8 * baud / 150.0) if baud else None, laser_full_scale=self.laser.get("full_scale"),
             actuator=self.actuator)
 

@@ -135,8 +135,12 @@ class Guard:
 
     def release(self) -> None:
         """The run made the bench safe itself: stand the watchdog down."""
+        lost = self.lost is not None and "tripped" not in self.lost
         self._released = True
         self._stop.set()
+        if lost:  # dead, stopped or not answering: nothing to stand down, only a process to end
+            self._kill()
+            return
         try:
             self.proc.stdin.write(b"done\n")
             self.proc.stdin.close()

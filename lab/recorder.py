@@ -33,6 +33,7 @@ from .schema import EVENTS, REASON_BYTES, SAMPLES, SCHEMA_VERSION, STATUS
 
 CHUNK = 4096
 BYTES_PER_SAMPLE = sum(np.dtype(f.dtype).itemsize for f in SAMPLES)
+_ABANDONED: list = []  # handles of files with a write error, never closed or collected
 
 
 class RecorderError(OSError):
@@ -168,7 +169,7 @@ class Recorder:
         """Flush, stamp the ending into the status datasets, close. Never raises; returns whether
         the ending is in the file (if not, it is in the sidecar, or at least on stderr)."""
         if self.closed:
-            return True
+            return not self.broken
         self.closed = True
         if not self.broken:
             try:
@@ -176,7 +177,13 @@ class Recorder:
             except RecorderError:
                 pass
         if self.broken:
-            reason = f"{reason}; run file: {self.broken} (samples up to the last good flush are kept)"
+            # HDF5's state for this file is broken: closing it (or letting the interpreter's shutdown
+            # close it) writes again, fails, and has crashed the process. Never touch it again here:
+            # keep every handle referenced, and let the caller leave with os._exit (see ``abandoned``).
+            _ABANDONED.append((self.f, self.ds, self.ev, self.st))
+            self._sidecar(status, f"{reason}; run file: {self.broken} (samples up to the last good flush are "
+                                  "kept; the file opens read-only)")
+            return False
         stamped = False
         try:
             values = {"state": status.encode(), "reason": reason.encode("utf-8")[:REASON_BYTES],
@@ -193,9 +200,15 @@ class Recorder:
         except Exception:  # noqa: BLE001
             stamped = False
         self.ds, self.ev, self.st = {}, {}, {}
-        if not stamped or self.broken:
+        if not stamped:
             self._sidecar(status, reason)
         return stamped
+
+    @property
+    def abandoned(self) -> bool:
+        """The file had a write error and was left open on purpose: leave the process with
+        os._exit once everything else is done, so HDF5 never flushes it at shutdown."""
+        return self.broken is not None
 
     def _sidecar(self, status: str, reason: str) -> None:
         record = {"status": status, "reason": reason, "end_time": utc_now(), "n_samples_flushed": self.count,

@@ -129,7 +129,7 @@ def make_safe(safe: Callable[[], list[str]], log: Log, window: float, first_dela
             log(f"GAVE UP after {attempt} attempts over {time.monotonic() - t0:.1f} s: SAFE STATE NOT CONFIRMED")
             return False
         time.sleep(delay)
-        delay = min(2 * delay, 0.5)
+        delay = min(2 * delay, 0.2)
 
 
 def _end_run(run_pid: int, log: Log) -> None:

@@ -18,7 +18,7 @@ from analysis.electrical import capacitance
 
 from .load import ProtocolError
 from .model import Protocol
-from .plan import ARB_MAX_POINTS, Segment, compile_plan
+from .plan import ARB_MAX_POINTS, ARB_MIN_POINTS_PER_CYCLE, Segment, compile_plan
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,7 @@ class BenchLimits:
     rms_current: float  # A
     source_load: str  # "INF" required
     arb_supported: bool
+    arb_max_points: int | None  # a generator's arbitrary-waveform memory; None for a DAQ line (no limit)
     laser_rate: float | None  # polls/s the laser link sustains (None: no laser)
     laser_full_scale: float | None  # m
     actuator: Actuator | None
@@ -57,7 +58,7 @@ def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tupl
     rates = [getattr(p, "sample_rate", 0.0)]
     if p.kind == "bending_ramp" and p.mode == "staircase":
         rates = [p.samples_per_step / p.dwell]
-    if limits.laser_rate is not None and p.kind in ("bending_ramp", "step_hold") and max(rates) > limits.laser_rate:
+    if limits.laser_rate is not None and max(rates) > limits.laser_rate:
         problems.append(f"sample rate: {max(rates):g} Hz exceeds what the laser link sustains "
                         f"({limits.laser_rate:g} polls/s)")
     if p.kind == "sinusoid":
@@ -70,6 +71,13 @@ def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tupl
     for s in segs:
         if s.kind == "waveform" and s.wave.size > ARB_MAX_POINTS:
             problems.append(f"{s.label}: {s.wave.size} points exceed {ARB_MAX_POINTS}")
+        if s.kind == "sine" and s.ramp > 0 and limits.arb_max_points is not None:
+            per_cycle = (limits.arb_max_points - 2) / s.duration / s.freq
+            if per_cycle < ARB_MIN_POINTS_PER_CYCLE:
+                problems.append(f"drive at {s.freq:g} Hz: with low_voltage > 0 the drive is played as one arbitrary "
+                                f"waveform that ramps to 0 V at its end, and {s.cycles} cycles leave "
+                                f"{per_cycle:.3g} of the generator's {limits.arb_max_points} points a cycle (at least "
+                                f"{ARB_MIN_POINTS_PER_CYCLE} needed): use fewer cycles, low_voltage = 0, or a DAQ source")
     a = limits.actuator
     if a is not None:
         res = analyse(a)
@@ -92,6 +100,8 @@ def _check_currents(segs: list[Segment], c: float, limits: BenchLimits, problems
     prev = 0.0
     worst_rms = 0.0
     for s in segs:
+        if s.move_laser and s is not segs[0]:
+            prev = 0.0  # the engine brings the output to 0 V while the operator moves the spot
         if s.kind == "level":
             dq = c * abs(s.level - prev)
             if dq > limits.peak_current * 1e-3:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -12,7 +13,7 @@ from tqdm import tqdm
 
 from drivers.errors import SafetyError
 from protocols.load import library_protocol, load_protocol
-from protocols.plan import plan_duration, plan_samples
+from protocols.plan import plan_samples
 from protocols.validate import validate
 
 from ..config import load_bench
@@ -116,11 +117,18 @@ def main(args: argparse.Namespace) -> int:
                 live.close()
     finally:
         rig.close()
-    _summary(result, path, plan_duration(plan))
-    return 0 if result.status == "completed" else 1
+    code = 0 if result.status == "completed" else 1
+    if recorder.abandoned:  # a write error: the file is left open on purpose and must not be read here
+        print(f"run file:  {path} (write error; its ending is in {path.name}.status.json)")
+        print(f"lab run: {result.status}: {result.reason}", file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)  # HDF5's shutdown would flush the broken file again, and has crashed the interpreter
+    _summary(result, path)
+    return code
 
 
-def _summary(result, path: Path, planned: float) -> None:
+def _summary(result, path: Path) -> None:
     from ..report import run_summary_lines
 
     for line in run_summary_lines(path):
