@@ -98,6 +98,12 @@ class DaqSource:
         except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise
             return [f"DAQ safe state: {exc}"]
 
+    def pet(self) -> None:
+        """Keep a hardware watchdog, where the backend has one, from expiring."""
+        pet = getattr(self.backend, "pet", None)
+        if pet is not None:
+            pet()
+
     def close(self) -> None:
         self.backend.close()
 
@@ -106,14 +112,52 @@ class NidaqmxAo:
     """One NI-DAQmx AO line: an on-demand task for levels, a finite clocked task for waveforms.
 
     The two never hold the line at once: each closes the other first.
+
+    ``hardware_watchdog`` (s): also arm the device's own watchdog timer task with 0 V as the AO
+    line's expiration state, reset by :meth:`pet` from the run's heartbeat; if the host stops
+    petting it (a crash, a hang, a lost network link), the hardware puts the line at 0 V itself.
+    NI documents AO expiration states for CompactDAQ chassis (e.g. cDAQ-9185/9189 user manual:
+    AO, DO and CO channels, timeout up to ~107 s, optionally on network loss); on devices whose
+    watchdog covers digital outputs only (NI's X Series documentation names DO expiration states)
+    arming fails, and the run refuses to start rather than run without it. After an expiration the
+    chassis must be reset (NI MAX or ``Device.reset_device()``) before it is used again.
     """
 
-    def __init__(self, device: str, channel: str, ao_range: tuple[float, float]):
+    PET_PERIOD = 0.05  # s: at most this often
+
+    def __init__(self, device: str, channel: str, ao_range: tuple[float, float],
+                 hardware_watchdog: float | None = None):
         self._nd = import_nidaqmx(device)
         self.device, self.line = device, f"{device}/{channel}"
         self.ao_range = ao_range
         self._static = None
         self._timed = None
+        self._wd = None
+        self._last_pet = 0.0
+        if hardware_watchdog is not None:  # before any other task: a chassis allows nothing else meanwhile
+            self._call("arming the hardware watchdog", lambda: self._arm_watchdog(float(hardware_watchdog)))
+
+    def _arm_watchdog(self, timeout: float) -> None:
+        from nidaqmx.constants import WatchdogAOExpirState
+        from nidaqmx.system.watchdog import AOExpirationState
+
+        wd = self._nd.system.WatchdogTask(self.device, timeout=timeout)
+        try:
+            wd.cfg_watchdog_ao_expir_states([AOExpirationState(self.line, 0.0, WatchdogAOExpirState.VOLTAGE)])
+            wd.start()
+        except BaseException:
+            wd.close()
+            raise
+        self._wd = wd
+
+    def pet(self) -> None:
+        """Reset the hardware watchdog's timer (no-op without one)."""
+        import time
+
+        now = time.monotonic()
+        if self._wd is not None and now - self._last_pet >= self.PET_PERIOD:
+            self._last_pet = now
+            self._call("resetting the hardware watchdog", self._wd.reset_timer)
 
     @property
     def identity(self) -> str:
@@ -173,7 +217,7 @@ class NidaqmxAo:
         return failed
 
     def close(self) -> None:
-        for name in ("_timed", "_static"):
+        for name in ("_timed", "_static", "_wd"):
             try:
                 self._close(name)
             except Exception:  # noqa: BLE001

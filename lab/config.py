@@ -79,6 +79,8 @@ def _daq_source(src: dict, kind: str, spec: TrekSpec, limit: float, source: str)
                          "(amplifier.limit_voltage / gain)")
     if "load" in src:
         raise BenchError(f"{source}: source.load: a DAQ output has no load setting (remove the key)")
+    if "hardware_watchdog" in src:
+        src["hardware_watchdog"] = _num(src, f"{source}: source", "hardware_watchdog", lo=0.05, hi=100.0)
     src["load"] = "INF"  # no 50 Ω setting to get wrong: the line drives the amplifier's input directly
 
 

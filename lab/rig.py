@@ -102,7 +102,8 @@ class Rig:
             if cfg.source["kind"] == "daq":
                 rng = tuple(cfg.source["range"])
                 backend = (SimulatedAo(self.sim) if self.sim is not None
-                           else NidaqmxAo(cfg.source["device"], cfg.source["channel"], rng))
+                           else NidaqmxAo(cfg.source["device"], cfg.source["channel"], rng,
+                                          hardware_watchdog=cfg.source.get("hardware_watchdog")))
                 self.daq, address = DaqSource(backend, rng), None
             else:
                 self.generator = FunctionGenerator(open_resource(address), channel=int(cfg.source["channel"]))
@@ -134,6 +135,8 @@ class Rig:
         if self.guard is not None:
             self.guard.check()
             self.guard.alive(grace)
+        if self.daq is not None:
+            self.daq.pet()  # the DAQ's own watchdog timer, where the bench arms one
 
     def _watchdog_source(self) -> dict:
         src = self.cfg.source

@@ -94,3 +94,34 @@ class FakeTask:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class FakeWatchdogTask:
+    """nidaqmx.system.WatchdogTask as documented: expiration states set, started, reset by
+    reset_timer(); ``expire()`` models the timer running out (the AO line goes to its state)."""
+
+    def __init__(self, dev: FakeDevice, device_name: str, timeout: float = 10):
+        self.dev, self.timeout = dev, timeout
+        self.states: list = []
+        self.resets = 0
+        self.started = self.closed = False
+        dev.log.append(("watchdog", device_name, timeout))
+        dev.watchdog = self
+
+    def cfg_watchdog_ao_expir_states(self, states):
+        if getattr(self.dev, "watchdog_do_only", False):
+            raise DaqError("AO expiration states are not supported by this device (fake)", -201168)
+        self.states = list(states)
+
+    def start(self):
+        self.started = True
+
+    def reset_timer(self):
+        self.resets += 1
+
+    def expire(self):
+        for s in self.states:
+            self.dev.level = float(s.expiration_state)
+
+    def close(self):
+        self.closed = True

@@ -98,14 +98,15 @@ class ServedRig:
         rows = self.truth()
         return rows[-1]["output"] if rows else 0.0
 
-    def wait_output(self, cond, timeout: float = 30.0) -> float:
-        """Wait until ``cond(output)`` holds in the truth; returns the monotonic time it first held."""
+    def wait_output(self, cond, timeout: float = 30.0, since: float = -1.0) -> float:
+        """Wait until ``cond(output)`` holds in the truth (from monotonic time ``since``); returns the
+        monotonic time it first held."""
         end = time.monotonic() + timeout
         seen = 0
         while time.monotonic() < end:
             rows = self.truth()
             for r in rows[seen:]:
-                if cond(r["output"]):
+                if r["t"] >= since and cond(r["output"]):
                     return r["t"]
             seen = len(rows)
             time.sleep(0.02)
