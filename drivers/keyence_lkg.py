@@ -123,7 +123,10 @@ class KeyenceLKG:
 
     @staticmethod
     def _file_descriptor(port) -> int | None:
-        """A POSIX serial port's descriptor, for reading whatever has arrived in one call."""
+        """A POSIX serial port's (or socket's) descriptor, for reading whatever has arrived in one
+        call; None elsewhere (on Windows os.read cannot read a COM port or a socket handle)."""
+        if os.name != "posix":
+            return None
         try:
             fd = port.fileno()
         except (AttributeError, OSError, ValueError, NotImplementedError):

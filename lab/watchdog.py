@@ -176,8 +176,8 @@ def main(argv: list[str]) -> int:
         test, safe = SOURCES[spec["source"]["kind"]](spec["source"])
         test()
     except Exception as exc:  # noqa: BLE001 - the run refuses to arm, and says why
+        log(f"not started: {type(exc).__name__}: {exc}")  # before saying so: the run ends us on hearing it
         _say(f"error {type(exc).__name__}: {exc}")
-        log(f"not started: {type(exc).__name__}: {exc}")
         return 3
     q: queue.Queue = queue.Queue()
     threading.Thread(target=_read_lines, args=(sys.stdin.buffer, q), daemon=True).start()

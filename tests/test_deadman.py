@@ -348,3 +348,17 @@ def test_sim_serve_stops_on_sigterm(tmp_path):
     assert rig.proc.wait(timeout=10) == 0
     assert shutil.which  # the truth file is whole
     assert all("output" in r for r in rig.truth())
+
+
+def test_the_served_laser_over_socket_url(tmp_path):
+    """The LK-G link over pyserial's socket:// (a serial-to-Ethernet converter; any OS)."""
+    rig = ServedRig(tmp_path, laser="socket")
+    try:
+        assert 'port = "socket://127.0.0.1:' in rig.bench.read_text()
+        run = Run(rig, protocol(tmp_path, SHORT_HOLD))
+        code, _, err = run.wait()
+        assert code == 0, err
+        s = summarise(run.file())
+        assert s.status == "completed" and s.invalid_readings == 0 and s.samples > 60
+    finally:
+        rig.close()

@@ -252,3 +252,18 @@ def test_a_watchdog_that_cannot_reach_the_generator_refuses_the_arming(tmp_path)
     with pytest.raises(SafetyError, match="watchdog could not start.*refusing to arm"):
         Guard({"kind": "generator", "address": "TCPIP0::127.0.0.1::9::SOCKET", "channel": 1}, tmp_path / "wd.log")
     assert "not started" in (tmp_path / "wd.log").read_text()
+
+
+@pytest.mark.parametrize("fault, words", [("visa_error_at", "Queue overflow"), ("generator_disconnect_at", "generator")])
+def test_a_continuous_ramp_polls_the_generator_while_it_plays(tmp_path, fault, words):
+    """Finding 9: a hardware-timed ramp never read the error queue; a queued SCPI error or a dropped
+    link mid-ramp went unnoticed. (Virtual clock: the fault at 10 s, inside the 50 s ramp.)"""
+    text = (ROOT / "protocols" / "library" / "bending_ramp_continuous.toml").read_text()
+    cfg = load_bench()
+    cfg = dataclasses.replace(cfg, faults=dataclasses.replace(cfg.faults, breakdown_voltage=1e9, **{fault: 10.0}))
+    res, rig = _execute(tmp_path, text, cfg)
+    assert res.status == "failed" and words in res.reason, res.reason
+    assert res.safe_state_failures == []
+    with open_run(tmp_path / "run.h5") as f:
+        t = read_samples(f)["time"]
+    assert 9.9 < t[-1] < 11.5  # noticed within the 1 s polling period

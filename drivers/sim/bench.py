@@ -20,6 +20,7 @@ while the source moves; one exact step while it holds still):
 from __future__ import annotations
 
 import math
+import os
 import random
 import threading
 from dataclasses import dataclass, field
@@ -54,6 +55,7 @@ class SimSettings:
     laser_full_scale: float = 0.04  # m (e.g. LK-G152: ±40 mm)
     laser_baud: int | None = None  # pace the pty at this baud rate (None: as fast as possible)
     monitor_noise: float = 1e-4  # V rms on the monitor outputs
+    laser_transport: str = "pty" if os.name == "posix" else "socket"  # the LK-G link: a pty or socket://
     amplifier: TrekSpec = field(default_factory=TrekSpec)
     faults: Faults = field(default_factory=Faults)
 
@@ -102,7 +104,8 @@ class SimulatedBench:
         self._daq_sine: tuple[float, float, float, float] | None = None  # (t0, t_end, Hz, source Vpp)
         self.generator = GeneratorSimulator(clock=self.clock.now, faults=f)
         self.laser = KeyenceSimulator(self._laser_values, baud=settings.laser_baud, clock=self.clock.now,
-                                      faults=f, full_scale=settings.laser_full_scale, seed=settings.seed)
+                                      faults=f, full_scale=settings.laser_full_scale, seed=settings.seed,
+                                      transport=settings.laser_transport)
 
     # ---- lifecycle ----
     def close(self) -> None:

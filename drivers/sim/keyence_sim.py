@@ -1,4 +1,9 @@
-"""An LK-G3000 controller simulator behind a pty: the unchanged driver talks to it over bytes.
+"""An LK-G3000 controller simulator behind a pty or a TCP socket: the unchanged driver talks to it
+over bytes.
+
+``transport="pty"`` (POSIX): ``port`` is the slave device's path, opened with pyserial as any
+serial port. ``transport="socket"`` (any OS): ``port`` is ``socket://127.0.0.1:<n>``, pyserial's
+own URL for a raw TCP serial link (as a serial-to-Ethernet converter offers).
 
 The pty is put in raw mode (a cooked pty turns CR into LF and echoes). A pty ignores the baud
 rate, so with ``baud`` set the simulator paces itself: it answers no sooner than the command and the
@@ -9,12 +14,11 @@ metres, None for "no target" (XXXXXXXX), or +inf/-inf for over range.
 from __future__ import annotations
 
 import os
-import pty
 import random
 import select
+import socket
 import threading
 import time
-import tty
 from typing import Callable
 
 from .faults import Faults
@@ -45,7 +49,7 @@ class KeyenceSimulator:
 
     def __init__(self, source: Source, *, baud: int | None = None, decimals: int = 4, unit: float = 1e-3,
                  full_scale: float = 0.04, faults: Faults | None = None, clock: Callable[[], float] | None = None,
-                 latency: float = 0.0, seed: int = 0, spin: bool = False):
+                 latency: float = 0.0, seed: int = 0, spin: bool = False, transport: str = "pty"):
         self.source = source
         self.baud = baud
         self.decimals, self.unit, self.full_scale = decimals, unit, full_scale
@@ -56,13 +60,29 @@ class KeyenceSimulator:
         self.rng = random.Random(seed)
         self.mode = "measure"
         self.commands_served = 0
-        self._master, slave = pty.openpty()
-        tty.setraw(self._master)
-        tty.setraw(slave)
-        if spin:
-            os.set_blocking(self._master, False)
-        self.port = os.ttyname(slave)
-        self._slave = slave  # kept open so the device persists while no client is attached
+        self.transport = transport
+        self._srv: socket.socket | None = None
+        self._conn: socket.socket | None = None
+        if transport == "socket":
+            self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._srv.bind(("127.0.0.1", 0))
+            self._srv.listen(1)
+            self.port = f"socket://127.0.0.1:{self._srv.getsockname()[1]}"
+            self._master = self._slave = -1
+        elif transport == "pty":
+            import pty  # POSIX only: imported when a pty is asked for
+            import tty
+
+            self._master, slave = pty.openpty()
+            tty.setraw(self._master)
+            tty.setraw(slave)
+            if spin:
+                os.set_blocking(self._master, False)
+            self.port = os.ttyname(slave)
+            self._slave = slave  # kept open so the device persists while no client is attached
+        else:
+            raise ValueError(f"LK-G simulator: transport {transport!r} (\"pty\" or \"socket\")")
         self._stop = threading.Event()
         self._closed = False
         self._thread = threading.Thread(target=self._serve, name="lkg-sim", daemon=True)
@@ -77,11 +97,18 @@ class KeyenceSimulator:
     def _close_fds(self) -> None:
         if not self._closed:
             self._closed = True
+            for sock in (self._conn, self._srv):
+                if sock is not None:
+                    try:
+                        sock.close()
+                    except OSError:
+                        pass
             for fd in (self._master, self._slave):
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+                if fd >= 0:
+                    try:
+                        os.close(fd)
+                    except OSError:
+                        pass
 
     def __enter__(self) -> "KeyenceSimulator":
         return self
@@ -120,6 +147,8 @@ class KeyenceSimulator:
         Otherwise it sleeps in select() and wakes tens of µs late, which paced mode charges to
         the wire.
         """
+        if self._srv is not None:
+            return self._receive_socket()
         if self.spin:
             end = time.monotonic() + 0.02
             while time.monotonic() < end:
@@ -130,6 +159,30 @@ class KeyenceSimulator:
             return b""
         r, _, _ = select.select([self._master], [], [], 0.02)
         return os.read(self._master, 4096) if r else b""
+
+    def _receive_socket(self) -> bytes:
+        """One client at a time, as on a serial link; a new connection replaces a closed one."""
+        if self._conn is None:
+            r, _, _ = select.select([self._srv], [], [], 0.02)
+            if not r:
+                return b""
+            self._conn, _ = self._srv.accept()
+            self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        r, _, _ = select.select([self._conn], [], [], 0.02)
+        if not r:
+            return b""
+        data = self._conn.recv(4096)
+        if not data:  # the client went away: wait for the next one
+            self._conn.close()
+            self._conn = None
+        return data
+
+    def _write(self, data: bytes) -> None:
+        if self._srv is not None:
+            if self._conn is not None:
+                self._conn.sendall(data)
+        else:
+            os.write(self._master, data)
 
     def _send(self, reply: bytes, cmd_len: int, t_in: float) -> None:
         f = self.faults
@@ -149,7 +202,7 @@ class KeyenceSimulator:
             while time.monotonic() < target:
                 pass
         try:
-            os.write(self._master, reply)
+            self._write(reply)
         except OSError:
             pass
 

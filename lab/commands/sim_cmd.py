@@ -10,6 +10,7 @@ or Ctrl-C. SIGUSR1 makes the generator drop its connections and refuse new ones 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import sys
@@ -27,6 +28,8 @@ def add_parser(sub) -> None:
     s.add_argument("--bench", help="simulated bench TOML (default: the embedded simulated bench)")
     s.add_argument("--write-bench", required=True, help="write the hardware bench file for the served rig here")
     s.add_argument("--truth", help="append the amplifier's true output here (JSON lines)")
+    s.add_argument("--laser", choices=("pty", "socket"), default="pty" if os.name == "posix" else "socket",
+                   help="the LK-G link: a pty (POSIX) or pyserial's socket:// (default: pty where there is one)")
     s.add_argument("--refuse-seconds", type=float, default=1.0,
                    help="on SIGUSR1 the generator refuses connections this long (default 1 s)")
     s.set_defaults(func=main)
@@ -83,7 +86,8 @@ def main(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    rig = ServedRig(sim_settings(cfg, paced=True), truth=args.truth)
+    settings = dataclasses.replace(sim_settings(cfg, paced=True), laser_transport=args.laser)
+    rig = ServedRig(settings, truth=args.truth)
     try:
         if hasattr(signal, "SIGUSR1"):
             signal.signal(signal.SIGUSR1, lambda *_: rig.refuse_generator(args.refuse_seconds))

@@ -54,7 +54,8 @@ def lab_command() -> list[str]:
 
 
 class ServedRig:
-    def __init__(self, tmp: Path, faults: str = "", refuse_seconds: float = 1.0, base: str = SIM_BENCH):
+    def __init__(self, tmp: Path, faults: str = "", refuse_seconds: float = 1.0, base: str = SIM_BENCH,
+                 laser: str = "pty"):
         """``base``: a simulated bench file's text ending in ``[sim.faults]``; ``faults``: its keys."""
         self.tmp = Path(tmp)
         self.bench_in = self.tmp / "sim_bench.toml"
@@ -63,7 +64,7 @@ class ServedRig:
         self.truth_path = self.tmp / "truth.jsonl"
         self.proc = subprocess.Popen([*lab_command(), "sim", "serve", "--bench", str(self.bench_in), "--write-bench",
                                       str(self.bench), "--truth", str(self.truth_path), "--refuse-seconds",
-                                      str(refuse_seconds)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                      str(refuse_seconds), "--laser", laser], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                      stdin=subprocess.DEVNULL, cwd=self.tmp)
         end = time.monotonic() + 120
         while not self.bench.exists():
