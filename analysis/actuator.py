@@ -16,7 +16,7 @@ import numpy as np
 
 from scipy.constants import epsilon_0 as EPSILON_0  # CODATA value of the installed SciPy
 
-__all__ = ["Actuator", "ActuatorError", "TABLE1", "EPSILON_0", "load_actuator", "actuator_from_mapping"]
+__all__ = ["Actuator", "ActuatorError", "TABLE1", "EPSILON_0", "load_actuator", "actuator_from_mapping", "check_input"]
 
 
 class ActuatorError(ValueError):
@@ -180,6 +180,16 @@ def _number(key: str, value: Any) -> float:
     return v
 
 
+def check_input(a: "Actuator") -> "Actuator":
+    """What an actuator *file* must also satisfy, beyond what the model can compute: a prestretch
+    below 1 would be a compressed film, which buckles (the model's hard cases still explore it)."""
+    for name in ("prestretch_long", "prestretch_circ"):
+        if getattr(a, name) < 1.0:
+            raise ActuatorError(f"actuator.{name}: a prestretch must be >= 1 (below 1 the film is compressed and "
+                                f"buckles), got {getattr(a, name)!r}")
+    return a
+
+
 def actuator_from_mapping(data: Mapping[str, Any]) -> Actuator:
     """Build and validate an Actuator from a mapping (the TOML ``[actuator]`` table)."""
     data = dict(data)
@@ -245,4 +255,4 @@ def actuator_from_toml(text: str, source: str = "<toml>") -> Actuator:
     table = doc.get("actuator")
     if not isinstance(table, dict):
         raise ActuatorError(f"{source}: no [actuator] table")
-    return actuator_from_mapping(table)
+    return check_input(actuator_from_mapping(table))

@@ -185,9 +185,17 @@ class FunctionGenerator:
         self.write(f"{s}FUNC SIN")
         self._function = "SIN"
         self.write(f"{s}FREQ {freq:.9g}")
-        self.write(f"{s}VOLT:LOW {v_low:.17g}")  # low first: from a 0 V DC level, high first would
-        self.write(f"{s}VOLT:HIGH {v_high:.17g}")  # pass through a level below a 0 V limit
+        self._set_low_high(v_low, v_high)
         self.check_errors("sine")
+
+    def _set_low_high(self, v_low: float, v_high: float) -> None:
+        """From a level at 0 V, move the edge away from 0 V last: a positive range sets LOW first (HIGH
+        first would pass below a 0 V lower limit), a negative (inverting) range sets HIGH first."""
+        s = self.dialect.src(self.channel)
+        order = [("LOW", v_low), ("HIGH", v_high)] if self.v_low is None or self.v_low >= 0 or self.v_high > 0 else \
+            [("HIGH", v_high), ("LOW", v_low)]
+        for edge, v in order:
+            self.write(f"{s}VOLT:{edge} {v:.17g}")
 
     def burst(self, ncycles: int, phase_deg: float = 0.0) -> None:
         """Arm a bus-triggered burst of ncycles of the present waveform; it rests at its start level
@@ -215,7 +223,9 @@ class FunctionGenerator:
         if abs(v[0]) > 1e-9 or abs(v[-1]) > 1e-9:
             raise SafetyError("generator: the waveform must start and end at 0 V")
         self._check_level(float(v.min()), float(v.max()))
-        hi, lo = max(float(v.max()), 1e-3), min(float(v.min()), 0.0)
+        hi, lo = float(v.max()), float(v.min())  # 0 V is inside: the waveform starts and ends there
+        if hi - lo < 1e-3:  # a flat waveform: give the amplitude a floor on the side the source range allows
+            hi, lo = (lo + 1e-3, lo) if lo + 1e-3 <= self.v_high + 1e-12 else (hi, hi - 1e-3)
         norm = (2 * v - (hi + lo)) / (hi - lo)
         s = self.dialect.src(self.channel)
         self.output(False)  # a new function plays at once on an open output
@@ -226,8 +236,7 @@ class FunctionGenerator:
         self.write(f"{s}FUNC:ARB {name}")
         self.write(f"{s}FUNC:ARB:SRAT {sample_rate:.9g}")
         self.write(f"{s}FUNC:ARB:FILT STEP")
-        self.write(f"{s}VOLT:LOW {lo:.17g}")  # low first: from the default ±50 mV, high first would
-        self.write(f"{s}VOLT:HIGH {hi:.17g}")  # pass through a level below a 0 V limit
+        self._set_low_high(lo, hi)
         self.burst(1)
         self.check_errors("upload_arb")
 

@@ -97,8 +97,8 @@ class Rig:
                 self.monitor_inputs = NidaqmxMonitors(mon["device"], mon["voltage_channel"], mon["current_channel"],
                                                       tuple(mon["range"]))
             elif mon["kind"] == "scpi":  # ... or scanned by a SCPI voltmeter
-                self.monitor_inputs = ScpiMonitors(open_resource(mon["address"]), mon["voltage_channel"],
-                                                   mon["current_channel"])
+                self.monitor_inputs = ScpiMonitors(open_resource(mon["address"], mon.get("visa_library", "@py")),
+                                                   mon["voltage_channel"], mon["current_channel"])
             if cfg.source["kind"] == "daq":
                 rng = tuple(cfg.source["range"])
                 backend = (SimulatedAo(self.sim) if self.sim is not None
@@ -106,7 +106,8 @@ class Rig:
                                           hardware_watchdog=cfg.source.get("hardware_watchdog")))
                 self.daq, address = DaqSource(backend, rng), None
             else:
-                self.generator = FunctionGenerator(open_resource(address), channel=int(cfg.source["channel"]))
+                self.generator = FunctionGenerator(open_resource(address, self._visa_library),
+                                                   channel=int(cfg.source["channel"]))
             self.laser = KeyenceLKG(open_port(port, cfg.laser["baud"], parity=cfg.laser.get("parity", "none"),
                                               stopbits=cfg.laser.get("stopbits", 1)), unit=cfg.laser["unit"],
                                     low_latency=cfg.laser["low_latency"])
@@ -142,7 +143,12 @@ class Rig:
         src = self.cfg.source
         if self.daq is not None:
             return {"kind": "daq", "device": src["device"], "channel": src["channel"]}
-        return {"kind": "generator", "address": self.address, "channel": int(src["channel"])}
+        return {"kind": "generator", "address": self.address, "channel": int(src["channel"]),
+                "visa_library": self._visa_library}
+
+    @property
+    def _visa_library(self) -> str:
+        return str(self.cfg.source.get("visa_library", "@py"))
 
     # ---- arming and levels ----
     def arm(self, confirmed: bool, log_path: str | Path | None = None) -> None:
@@ -190,9 +196,10 @@ class Rig:
             rate = sine_rate(seg, ARB_MAX_POINTS)
             self.generator.upload_arb("RUN", self.amplifier.source_volts(seg.render(rate)), rate)
         else:
-            lo, hi = self.amplifier.source_volts(seg.low), self.amplifier.source_volts(seg.high)
-            self.generator.sine(seg.freq, lo, hi)
-            self.generator.burst(seg.cycles, phase_deg=-90.0)
+            rest, peak = self.amplifier.source_volts(seg.low), self.amplifier.source_volts(seg.high)
+            self.generator.sine(seg.freq, min(rest, peak), max(rest, peak))
+            # start and rest at the output's low level: the sine's minimum, or its maximum when inverting
+            self.generator.burst(seg.cycles, phase_deg=-90.0 if peak >= rest else 90.0)
         self.generator.output(True)  # armed: the burst rests at its start level (0 V) until triggered
         self.generator.trigger()
 
@@ -237,7 +244,8 @@ class Rig:
             failed = self.generator.safe_state() if hasattr(self, "generator") else ["no generator"]
         if failed and hasattr(self, "generator"):  # the link dropped: try once more on a fresh connection
             try:
-                fresh = FunctionGenerator(open_resource(self.address), channel=int(self.cfg.source["channel"]))
+                fresh = FunctionGenerator(open_resource(self.address, self._visa_library),
+                                          channel=int(self.cfg.source["channel"]))
                 retry = fresh.safe_state()
                 failed = [] if not retry else failed + [f"reconnected, still: {r}" for r in retry]
                 if not retry:

@@ -10,11 +10,14 @@ _VOLT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Z]
 
 
 def parse_voltage(text: str) -> float:
-    """'1500', '1.5kV', '1500 V' -> volts. Raises ValueError with the offending text."""
+    """'1500', '1.5kV', '1500 V', '50mV' -> volts. Raises ValueError with the offending text.
+
+    Only ``mV`` is millivolts: ``MV`` (megavolts, or a typo for either) is refused, never read as mV."""
     m = _VOLT.match(text)
-    if not m or m.group(2).lower() not in _SUFFIX:
-        raise ValueError(f"not a voltage: {text!r} (write 1500, 1500V or 1.5kV)")
-    v = float(m.group(1)) * _SUFFIX[m.group(2).lower()]
+    suffix = m.group(2) if m else ""
+    if not m or suffix.lower() not in _SUFFIX or (suffix.lower() == "mv" and suffix != "mV"):
+        raise ValueError(f"not a voltage: {text!r} (write 1500, 1500V, 1.5kV or 50mV)")
+    v = float(m.group(1)) * _SUFFIX[suffix.lower()]
     if not math.isfinite(v):
         raise ValueError(f"not a finite voltage: {text!r}")
     return v

@@ -197,11 +197,14 @@ def _drive(r: _Reader, doc: dict, name: str) -> SinusoidDrive:
     sr = r.num(t, "drive", "sample_rate", default=200.0, lo=0, lo_open=True, hi=100_000)
     settle = r.num(t, "drive", "settle_time", default=1.0, lo=0, hi=3600)
     rest = r.num(t, "drive", "rest_time", default=1.0, lo=0, hi=3600)
-    if freqs and all(math.isfinite(x) for x in freqs) and math.isfinite(sr):
-        per = [(cycles / f if cycles and math.isfinite(cycles) else duration or 0.0) for f in freqs]
-        total = sum(per) + len(freqs) * (settle + rest)
+    if freqs and all(math.isfinite(x) and x > 0 for x in freqs) and all(math.isfinite(x) for x in (sr, settle, rest)):
+        # what the compiled plan will hold: whole cycles (settle rounded up, at least one recorded)
+        n_rec = [(cycles if cycles and math.isfinite(cycles) else max(1, round((duration or 0.0) * f))) for f in freqs]
+        per = [(math.ceil(settle * f) + n) / f for f, n in zip(freqs, n_rec)]
+        total = sum(per) + len(freqs) * rest
         if math.isfinite(total) and (total > MAX_DURATION or total * sr > MAX_SAMPLES):
-            r.problems.append(f"drive: {total:.0f} s of drive at {sr:g} Hz is too long")
+            r.problems.append(f"drive: {total:.0f} s of drive (whole cycles) at {sr:g} Hz is too long (at most "
+                              f"{MAX_DURATION:.0f} s and {MAX_SAMPLES} samples)")
     return SinusoidDrive(name=name, low_voltage=lo_v, high_voltage=hi_v, frequencies=freqs, cycles=cycles,
                          duration=duration, settle_time=settle, rest_time=rest, sample_rate=sr, stop=_stop(r, doc))
 

@@ -27,6 +27,7 @@ class BenchLimits:
 
     limit_voltage: float  # V at the amplifier output (configured, ≤ the rating)
     gain: float  # V/V
+    polarity: int  # +1 non-inverting, -1 inverting
     source_range: tuple[float, float]  # source volts
     slew_rate: float  # V/s
     dc_current: float  # A
@@ -52,7 +53,7 @@ def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tupl
     if peak > limits.limit_voltage:
         key = {"bending_ramp": "ramp.stop_voltage", "sinusoid": "drive.high_voltage", "step_hold": "hold.voltages"}[p.kind]
         problems.append(f"{key}: {peak:g} V exceeds the amplifier limit {limits.limit_voltage:g} V")
-    src_peak = peak / limits.gain
+    src_peak = limits.polarity * peak / limits.gain  # an inverting amplifier takes negative source volts
     if not limits.source_range[0] - 1e-12 <= src_peak <= limits.source_range[1] + 1e-12:
         problems.append(f"source: {src_peak:g} V at the source is outside its range {limits.source_range} V")
     rates = [getattr(p, "sample_rate", 0.0)]

@@ -142,12 +142,13 @@ def test_bench_file_errors():
     with pytest.raises(BenchError, match="bench.kind"):
         bench_from_toml("[bench]\nkind = 'wired'\n")
     base = load_bench().text
-    with pytest.raises(BenchError, match="amplifier.limit_voltage: must be <= 10000"):
+    with pytest.raises(BenchError, match="amplifier.limit_voltage: 20000 V is above max_output 10000 V"):
         bench_from_toml(base.replace("limit_voltage = 6500.0", "limit_voltage = 20000.0"))
     with pytest.raises(BenchError, match="sim.faults.gremlins: unknown fault"):
         bench_from_toml(base.replace("[sim.faults]", "[sim.faults]\ngremlins = 1"))
     with pytest.raises(BenchError, match="source.address"):
-        bench_from_toml(base.replace('kind = "simulated"', 'kind = "hardware"'))
+        bench_from_toml(base.replace('kind = "simulated"', 'kind = "hardware"', 1).replace(
+            '[monitors]\nkind = "simulated"', '[monitors]\nkind = "none"').replace("[sim]", "[x]").split("[x]")[0])
     with pytest.raises(BenchError, match="a DAQ analog output line"):  # the generator's channel = 1 left in
         bench_from_toml(base.replace('kind = "generator"', 'kind = "daq"'))
     with pytest.raises(BenchError, match="monitors.device"):

@@ -1,0 +1,168 @@
+"""The bench file's typed model (pydantic 2): every key known, typed, in range, in SI units.
+
+Unknown keys are errors (``extra="forbid"``: ``gian = 2000`` must not run at the default gain),
+values are strict (``"1500"`` is not a number, ``true`` is not 1), numbers are finite, and the
+source and monitors are discriminated unions on ``kind``. :func:`problems` turns a validation error
+into one line per problem, ``table.key: message``; lab.config adds the file name and the checks
+that span tables.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Name = Annotated[str, Field(min_length=1)]
+VoltRange = Annotated[list[Finite], Field(min_length=2, max_length=2)]  # [low, high] in V
+TREK_RATING = 10e3  # V: a Trek 10/40A is a 10 kV amplifier; no bench may claim more
+
+
+class Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class BenchHead(Table):
+    name: str = "bench"
+    kind: Literal["simulated", "hardware"]
+    clock: Literal["virtual", "real"] = "virtual"
+
+
+class Amplifier(Table):
+    model: str | None = None  # free text, recorded
+    gain: Positive = 1000.0  # V/V
+    polarity: Literal[1, -1] = 1
+    max_output: Annotated[float, Field(gt=0, le=TREK_RATING, allow_inf_nan=False)] = TREK_RATING  # V
+    limit_voltage: Positive  # V at the output; no command may exceed it
+    voltage_monitor: Positive = 1000.0  # output V per monitor V
+    current_monitor: Positive = 4e-3  # output A per monitor V
+
+
+class GeneratorSource(Table):
+    kind: Literal["generator"] = "generator"
+    address: Name | None = None  # VISA resource string (needed on hardware)
+    channel: Annotated[int, Field(ge=1, le=2)] = 1
+    load: str = "INF"  # must be high impedance; checked with the protocol, by name
+    visa_library: Name = "@py"  # pyvisa backend: "@py" (pyvisa-py), "@ivi" (NI-VISA, Keysight IO), or a path
+
+
+class DaqSource(Table):
+    kind: Literal["daq"]
+    device: Name | None = None  # NI-DAQmx device (needed on hardware)
+    channel: Annotated[str, Field(pattern=r"^ao\d+$")] = "ao0"
+    range: VoltRange = [-10.0, 10.0]
+    hardware_watchdog: Annotated[float, Field(ge=0.05, le=100.0)] | None = None  # s
+
+
+class Laser(Table):
+    port: Name | None = None  # serial device or pyserial URL (needed on hardware)
+    baud: Annotated[int, Field(ge=300, le=1_000_000)] = 115200
+    parity: Literal["none", "even", "odd"] = "none"
+    stopbits: Literal[1, 2] = 1
+    unit: Positive = 1e-3  # m per displayed unit
+    full_scale: Positive = 0.04  # m
+    surface: Literal["active", "inactive"] = "active"
+    low_latency: bool = False
+
+
+class NoMonitors(Table):
+    kind: Literal["none"]
+
+
+class SimulatedMonitors(Table):
+    kind: Literal["simulated"]
+
+
+class NidaqmxMonitors(Table):
+    kind: Literal["nidaqmx"]
+    device: Name
+    voltage_channel: Name = "ai0"
+    current_channel: Name = "ai1"
+    range: VoltRange = [-10.0, 10.0]
+
+
+class ScpiMonitors(Table):
+    kind: Literal["scpi"]
+    address: Name
+    voltage_channel: Name = "101"
+    current_channel: Name = "102"
+    visa_library: Name = "@py"
+
+
+class Sim(Table):
+    """The simulated physics ([sim]); its faults ([sim.faults]) are drivers.sim.faults.Faults."""
+
+    seed: Annotated[int, Field(ge=0)] = 0
+    scene: Literal["bending", "crawler"] = "bending"
+    lag_time: Positive = 0.02  # s
+    leak_resistance: Positive = 1e11  # Ω
+    breakdown_spread: NonNegative = 0.03
+    laser_offset: Finite = 0.5e-3  # m
+    laser_noise: NonNegative = 0.5e-6  # m rms
+    monitor_noise: NonNegative = 1e-4  # V rms
+    faults: dict[str, Any] = Field(default_factory=dict)
+
+
+class Bench(Table):
+    bench: BenchHead
+    amplifier: Amplifier
+    source: Annotated[Union[GeneratorSource, DaqSource], Field(discriminator="kind")] = GeneratorSource()
+    laser: Laser = Laser()
+    monitors: Annotated[Union[NoMonitors, SimulatedMonitors, NidaqmxMonitors, ScpiMonitors],
+                        Field(discriminator="kind")] = NoMonitors(kind="none")
+    actuator: dict[str, Any]  # analysis.actuator validates it (its own keys, ranges, consistency)
+    sim: Sim | None = None
+
+
+def with_default_kinds(doc: dict) -> dict:
+    """``kind`` may be left out of [source] (a generator) and [monitors] (none)."""
+    doc = dict(doc)
+    for table, default in (("source", "generator"), ("monitors", "none")):
+        if isinstance(doc.get(table), dict) and "kind" not in doc[table]:
+            doc[table] = {"kind": default, **doc[table]}
+    return doc
+
+
+HINTS = {  # (table, kind or None, key): what the key must be, in the lab's words
+    ("source", "daq", "channel"): 'a DAQ analog output line such as "ao0"',
+    ("source", "daq", "load"): "a DAQ output has no load setting (remove the key)",
+    ("source", "generator", "channel"): "the generator's output channel, 1 or 2",
+    ("laser", None, "low_latency"): "laser.low_latency must be true or false",
+    ("amplifier", None, "polarity"): "1 (non-inverting) or -1 (inverting)",
+}
+
+
+def problems(exc: ValidationError) -> list[str]:
+    """One line per problem: ``table.key: message`` (the union's tag left out of the path)."""
+    out = []
+    for e in exc.errors():
+        loc = [str(p) for p in e["loc"]]
+        tag = None
+        if len(loc) >= 2 and loc[0] in ("source", "monitors"):
+            tag = loc.pop(1)  # the discriminator's tag: "source.generator.adress" -> "source.adress"
+        where = ".".join(loc) or "(file)"
+        hint = HINTS.get((loc[0], tag, loc[-1])) if len(loc) == 2 else None
+        if hint:
+            msg = f"{hint} (got {e.get('input')!r})" if e["type"] != "extra_forbidden" else hint
+        elif e["type"] == "extra_forbidden":
+            msg = "unknown key" + _known(loc)
+        elif e["type"] == "missing":
+            msg = "missing"
+        elif e["type"] == "union_tag_invalid":
+            where += ".kind"
+            msg = f"{e.get('input', {}).get('kind')!r} is not one of {e['ctx']['expected_tags']}"
+        else:
+            msg = f"{e['msg']} (got {e.get('input')!r})"
+        out.append(f"{where}: {msg}")
+    return out
+
+
+def _known(loc: list[str]) -> str:
+    models = {"bench": BenchHead, "amplifier": Amplifier, "laser": Laser, "sim": Sim}
+    if len(loc) == 1:
+        return f" (known tables: {', '.join(Bench.model_fields)})"
+    m = models.get(loc[0])
+    return f" (known: {', '.join(m.model_fields)})" if m is not None and len(loc) == 2 else ""
