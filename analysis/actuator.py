@@ -16,10 +16,12 @@ import numpy as np
 
 from scipy.constants import epsilon_0 as EPSILON_0  # CODATA value of the installed SciPy
 
+from .errors import InputError
+
 __all__ = ["Actuator", "ActuatorError", "TABLE1", "EPSILON_0", "load_actuator", "actuator_from_mapping", "check_input"]
 
 
-class ActuatorError(ValueError):
+class ActuatorError(InputError):
     """A bad actuator description; the message names the key and the reason."""
 
 

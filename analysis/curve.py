@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .errors import InputError
 from .actuator import Actuator
 from .curve_kernel import analyse_curve
 from .model import MODES, Design, Equilibrium
@@ -95,7 +96,7 @@ def analyse(a: Actuator, voltages=()) -> Analysis:
         a.S0, a.S1, a.alpha_k, a.alpha_B, a.prestretch_circ, a.lambda_free, a.stretch_limit,
         a.breakdown_field_tilde, vscale, V, d_modes, phi_modes, delta)
     if mode_i < 0:
-        raise ValueError("voltages: every voltage must be finite")
+        raise InputError("voltages: every voltage must be finite")
     modes = {m: (None if dm != dm else ModeState(pm * vscale, lam1i + dm, dm * scale))
              for m, dm, pm in zip(MODES, d_modes.tolist(), phi_modes.tolist())}
     failure_mode = MODES[mode_i]

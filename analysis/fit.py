@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, stats
 
+from .errors import InputError
 from .actuator import Actuator, ActuatorError
 from .curve import analyse
 
@@ -27,7 +28,7 @@ DEFAULT_BOUNDS = {"shear_modulus": (1e3, 1e7), "spring_rate": (1e-3, 1e6), "spri
                   "film_thickness": (1e-5, 1e-2)}
 
 
-class FitError(ValueError):
+class FitError(InputError):
     """The data cannot support the fit asked for, and why."""
 
 

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
+
 
 @dataclass(frozen=True)
 class Spot:
@@ -39,7 +41,7 @@ def angle_from_deflection(delta, x, length: float, radius: float, surface: str =
     elif surface == "inactive":
         den = x * x + d * d
     else:
-        raise ValueError(f"surface must be 'active' or 'inactive', got {surface!r}")
+        raise InputError(f"surface must be 'active' or 'inactive', got {surface!r}")
     with np.errstate(divide="ignore", invalid="ignore"):
         theta = 2.0 * length * d / den
     return np.where(den > 0, theta, np.nan)
@@ -93,7 +95,7 @@ def angles_from_run(displacement, laser_distance, command, length: float, radius
     cmd = np.asarray(command, float)
     base = np.isfinite(disp) & (np.abs(cmd) < 1.0)
     if not np.any(base):
-        raise ValueError("no valid 0 V readings to zero the laser on")
+        raise InputError("no valid 0 V readings to zero the laser on")
     zero = float(np.median(disp[base]))
     d = spot.sign * (disp - zero)
     theta = angle_from_deflection(d, x, length, radius, spot.surface)

@@ -9,6 +9,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from analysis.errors import InputError
 from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping, check_input, load_actuator
 from drivers.sim.faults import Faults
 from drivers.trek import TrekSpec
@@ -21,7 +22,7 @@ BENCHES = Path(__file__).parent / "benches"
 DEFAULT_BENCH = BENCHES / "simulated.toml"
 
 
-class BenchError(ValueError):
+class BenchError(InputError):
     """A malformed bench file."""
 
 

@@ -19,12 +19,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from analysis.errors import InputError
+
 from .recorder import sidecar_path
 from .repair import open_flagged_copy
 from .schema import SAMPLES
 
 
-class RunFileError(ValueError):
+class RunFileError(InputError):
     """A file that is not a readable run file, and why."""
 
 

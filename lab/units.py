@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 import re
 
+from analysis.errors import InputError
+
 _SUFFIX = {"": 1.0, "v": 1.0, "kv": 1e3, "mv": 1e-3}
 _VOLT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Z]*)\s*$")
 
@@ -16,10 +18,10 @@ def parse_voltage(text: str) -> float:
     m = _VOLT.match(text)
     suffix = m.group(2) if m else ""
     if not m or suffix.lower() not in _SUFFIX or (suffix.lower() == "mv" and suffix != "mV"):
-        raise ValueError(f"not a voltage: {text!r} (write 1500, 1500V, 1.5kV or 50mV)")
+        raise InputError(f"not a voltage: {text!r} (write 1500, 1500V, 1.5kV or 50mV)")
     v = float(m.group(1)) * _SUFFIX[suffix.lower()]
     if not math.isfinite(v):
-        raise ValueError(f"not a finite voltage: {text!r}")
+        raise InputError(f"not a finite voltage: {text!r}")
     return v
 
 

@@ -13,13 +13,15 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from analysis.errors import InputError
+
 from .model import BendingRamp, LaserMove, Protocol, SinusoidDrive, StepHold, StopCriteria
 
 MAX_SAMPLES = 50_000_000  # one run; beyond this a file is hostile or a typo
 MAX_DURATION = 7 * 24 * 3600.0  # s
 
 
-class ProtocolError(ValueError):
+class ProtocolError(InputError):
     """A malformed protocol; ``problems`` lists every one found."""
 
     def __init__(self, source: str, problems: list[str]):

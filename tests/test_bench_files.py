@@ -71,3 +71,47 @@ def test_an_inverting_amplifier_runs_every_protocol_kind(tmp_path):
         assert sim.peak_output > 3000.0 and sim.output == 0.0
         levels = [float(c.split()[-1]) for c in sim.generator.log if c.split()[0].endswith(("VOLT:OFFS", "VOLT:LOW"))]
         assert min(levels) < -2.0 and max(levels) <= 1e-12, name  # negative source volts only
+
+
+# ---------- exit codes mean what the README says ----------
+
+def _lab(*args, env=None, cwd=None):
+    return subprocess.run([*lab_command(), *args], capture_output=True, text=True, timeout=300, env=env, cwd=cwd)
+
+
+def test_live_without_the_gui_extra_is_exit_2_and_leaves_no_file(tmp_path):
+    blocker = tmp_path / "block"
+    blocker.mkdir()
+    (blocker / "sitecustomize.py").write_text(
+        "import sys\nclass B:\n    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('pyqtgraph', 'PySide6'):\n            raise ImportError(f'blocked: {name}')\n"
+        "sys.meta_path.insert(0, B())\n")
+    import os
+    env = {**os.environ, "PYTHONPATH": str(blocker)}
+    p = _lab("run", "gripper_holds", "--live", "--out", str(tmp_path / "runs"), "--quiet", env=env)
+    assert p.returncode == 2 and "--live needs the gui extra" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_bug_is_exit_3_with_its_traceback_and_a_line_saying_so(monkeypatch, capsys):
+    from lab import cli
+
+    def boom(args):
+        raise KeyError("oops")  # a bug: not bad input
+    monkeypatch.setattr(cli, "_command_modules", lambda: [type("M", (), {"add_parser": staticmethod(
+        lambda sub: sub.add_parser("inspect").set_defaults(func=boom))})])
+    assert cli.main(["inspect"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "KeyError" in err and "this is a bug in lab" in err
+
+
+def test_bad_input_is_exit_2_and_a_failed_run_exit_1(tmp_path):
+    assert _lab("model", "--preset", "table1", "--voltages", "1MV").returncode == 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[protocol]\nkind = 'step_hold'\n[hold]\nvoltages = [1e6]\nhold = 1.0\n")
+    p = _lab("run", str(bad), "--out", str(tmp_path / "runs"), "--quiet")
+    assert p.returncode == 2 and "exceeds the amplifier limit" in p.stderr and not (tmp_path / "runs").exists()
+    faults = tmp_path / "faults.toml"
+    faults.write_text(BASE.replace("[sim.faults]", "[sim.faults]\nserial_timeout_rate = 1.0"))
+    p = _lab("run", "gripper_holds", "--bench", str(faults), "--out", str(tmp_path / "runs"), "--quiet")
+    assert p.returncode == 1 and "laser link failing" in p.stderr

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from analysis.errors import InputError
+
 import argparse
 import math
 from pathlib import Path
@@ -33,10 +35,10 @@ def main(args: argparse.Namespace) -> int:
     from analysis.figures import prestretch_figure, sweep_figures
 
     if args.actuator and args.preset:
-        raise ValueError("give --actuator or --preset, not both")
+        raise InputError("give --actuator or --preset, not both")
     base = TABLE1 if args.preset else (load_actuator(args.actuator) if args.actuator else load_bench().actuator)
     if not 11 <= args.resolution <= 2001:
-        raise ValueError("--resolution: between 11 and 2001")
+        raise InputError("--resolution: between 11 and 2001")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     grid = np.linspace(1.0, 5.0, args.resolution)

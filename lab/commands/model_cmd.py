@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from analysis.errors import InputError
+
 import argparse
 import json
 import math
@@ -25,7 +27,7 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if (args.actuator is None) == (args.preset is None):
-        raise ValueError("give an actuator TOML file or --preset table1 (one of the two)")
+        raise InputError("give an actuator TOML file or --preset table1 (one of the two)")
     a = TABLE1 if args.preset else load_actuator(args.actuator)
     if args.voltages is not None:
         volts = parse_voltage_list(args.voltages)

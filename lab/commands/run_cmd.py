@@ -11,6 +11,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from analysis.errors import InputError
 from drivers.errors import SafetyError
 from protocols.load import library_protocol, load_protocol
 from protocols.plan import plan_samples
@@ -83,7 +84,20 @@ def _check_space(out: Path, plan) -> None:
                       "free some space or choose another --out")
 
 
+def _live_window():
+    """The live window's class, or a clear refusal before anything is opened or created."""
+    try:
+        import pyqtgraph  # noqa: F401 - imported here so that a missing extra is refused before the run
+        from PySide6 import QtWidgets  # noqa: F401
+
+        from ..live import LiveWindow
+    except ImportError as exc:
+        raise InputError(f"--live needs the gui extra (pip install '.[gui]'): {exc}") from None
+    return LiveWindow
+
+
 def main(args: argparse.Namespace) -> int:
+    live_cls = _live_window() if args.live else None
     ppath = _resolve(args.protocol)
     protocol, ptext = load_protocol(ppath)
     cfg = load_bench(args.bench)
@@ -104,10 +118,8 @@ def main(args: argparse.Namespace) -> int:
         prog = Progress(plan_samples(plan), enabled=not args.quiet)
         subs: tuple = (prog,)
         live = None
-        if args.live:
-            from ..live import LiveWindow
-
-            live = LiveWindow(f"lab run: {protocol.name}")
+        if live_cls is not None:
+            live = live_cls(f"lab run: {protocol.name}")
             subs = (prog, live)
         try:
             result = run(protocol, plan, rig, recorder, armed=armed, subscribers=subs)

@@ -9,6 +9,8 @@ or Ctrl-C. SIGUSR1 makes the generator drop its connections and refuse new ones 
 
 from __future__ import annotations
 
+from analysis.errors import InputError
+
 import argparse
 import dataclasses
 import os
@@ -76,9 +78,9 @@ current_channel = "{CURRENT_CHANNEL}"
 def main(args: argparse.Namespace) -> int:
     cfg = load_bench(args.bench)
     if cfg.kind != "simulated":
-        raise ValueError(f"{cfg.path}: lab sim serve needs a simulated bench (bench.kind = \"simulated\")")
+        raise InputError(f"{cfg.path}: lab sim serve needs a simulated bench (bench.kind = \"simulated\")")
     if not args.refuse_seconds >= 0:
-        raise ValueError("--refuse-seconds: must be >= 0")
+        raise InputError("--refuse-seconds: must be >= 0")
     from drivers.sim.served_rig import ServedRig
 
     from ..rig import sim_settings
