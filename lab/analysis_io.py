@@ -33,7 +33,7 @@ class FitPoints:
 def fit_points(path: str | Path) -> FitPoints:
     s, series, actuator = run_angles(path)
     with open_run(path) as f:
-        reason = ending(f, path).reason
+        stop_kind = ending(f, path).stop_kind
         kind = str(f.attrs.get("protocol_kind", ""))
     if kind != "bending_ramp":
         raise RunFileError(f"{path}: a {kind or 'unknown'} run; fits need a bending ramp")
@@ -42,7 +42,7 @@ def fit_points(path: str | Path) -> FitPoints:
     measured = np.isfinite(vm)
     ok &= ~measured | (np.abs(vm - cmd) <= 0.05 * np.abs(cmd) + 50.0)  # drop collapsed samples
     observed = None
-    if "breakdown" in reason and cmd.size:
+    if stop_kind == "breakdown" and cmd.size:
         observed = float(cmd[-1])
         ok &= s["segment"] != s["segment"][-1]  # the level that broke down is not a clean level
     angle = np.where(ok, series.angle, np.nan)

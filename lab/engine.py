@@ -47,6 +47,10 @@ class RunAborted(Exception):
     """The operator (or the system) stopped the run."""
 
 
+class PromptTimeout(RunAborted):
+    """The operator did not answer a prompt within the protocol's prompt_timeout."""
+
+
 @dataclass
 class RunResult:
     status: str  # completed, aborted, failed
@@ -54,6 +58,7 @@ class RunResult:
     samples: int
     peak_command: float
     safe_state_failures: list[str]
+    stop_kind: str = ""  # lab/schema.py STOP_KINDS
 
 
 class Subscriber(TypingProtocol):
@@ -111,27 +116,29 @@ class _Signals:
                 signal.signal(s, h)
 
 
-def _ending(exc: BaseException) -> tuple[str, str]:
-    """(status, reason) for what ended a run early."""
+def _ending(exc: BaseException) -> tuple[str, str, str]:
+    """(status, reason, stop kind — lab/schema.py STOP_KINDS) for what ended a run early."""
     if isinstance(exc, Interlock):
         if exc.failure:
-            return "failed", f"interlock: {exc}"
-        return ("completed", f"stopped: {exc}") if exc.expected else ("aborted", f"interlock: {exc}")
+            return "failed", f"interlock: {exc}", exc.kind
+        return ("completed", f"stopped: {exc}", exc.kind) if exc.expected else ("aborted", f"interlock: {exc}", exc.kind)
     if isinstance(exc, KeyboardInterrupt):
-        return "aborted", "interrupted by SIGINT"
-    if isinstance(exc, (RunAborted, OperatorRefused)):
-        return "aborted", str(exc)
+        return "aborted", "interrupted by SIGINT", "interrupted"
+    if isinstance(exc, (PromptTimeout, OperatorRefused)):
+        return "aborted", str(exc), "operator"
+    if isinstance(exc, RunAborted):
+        return "aborted", str(exc), "interrupted"
     if isinstance(exc, WatchdogLost):
-        return "failed", str(exc)
+        return "failed", str(exc), "watchdog"
     if isinstance(exc, SafetyError):
-        return "failed", f"refused: {exc}"
+        return "failed", f"refused: {exc}", "refused"
     if isinstance(exc, InstrumentLost):
-        return "failed", f"instrument lost: {exc}"
+        return "failed", f"instrument lost: {exc}", "instrument_lost"
     if isinstance(exc, InstrumentError):
-        return "failed", f"instrument error: {exc}"
+        return "failed", f"instrument error: {exc}", "instrument_error"
     if isinstance(exc, RecorderError):
-        return "failed", f"write error: {exc}"
-    return "failed", f"{type(exc).__name__}: {exc}"  # any bug still ends safe, and says what it was
+        return "failed", f"write error: {exc}", "write_error"
+    return "failed", f"{type(exc).__name__}: {exc}", "bug"  # any bug still ends safe, and says what it was
 
 
 def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *, armed: bool,
@@ -139,7 +146,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
     """Execute ``plan`` on ``rig``; returns how the run ended. Never leaves the output energised."""
     sig = _Signals()
     sig.install()
-    status, reason = "failed", "did not start"
+    status, reason, kind = "failed", "did not start", "bug"
     clock = rig.clock
     stop = protocol.stop
     monitor = InterlockMonitor(stop)
@@ -194,7 +201,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                 deadline = clock.now() + stop.prompt_timeout
                 while not rig.operator.answered():
                     if clock.now() >= deadline:
-                        raise RunAborted(f"the operator did not confirm the laser move within "
+                        raise PromptTimeout(f"the operator did not confirm the laser move within "
                                          f"{stop.prompt_timeout:g} s (stop.prompt_timeout)")
                     wait_until(min(clock.now() + INTERLOCK_PERIOD, deadline), PROMPT, lambda t: 0.0, asked)
                 t_seg = max(t_seg, clock.now() - t0)  # the operator's time is not the segment's
@@ -243,9 +250,9 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
             if seg.kind != "level":
                 rig.check_source()
             t_seg += seg.duration
-        status, reason = "completed", "protocol finished"
+        status, reason, kind = "completed", "protocol finished", "protocol_finished"
     except BaseException as exc:  # noqa: BLE001 - every ending is classified; the finally makes it safe
-        status, reason = _ending(exc)
+        status, reason, kind = _ending(exc)
         stopped_on_laser = isinstance(exc, Interlock) and exc.kind == "laser_lost"
         if not isinstance(exc, Exception) and not isinstance(exc, KeyboardInterrupt):
             raise
@@ -255,11 +262,11 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
             if status == "completed":
                 short = monitor.valid_fraction_problem(stopped_on_laser)
                 if short:
-                    status, reason = "failed", f"{reason}; {short}"
+                    status, reason, kind = "failed", f"{reason}; {short}", "too_few_valid"
             if failures:
                 status = "failed"
                 reason += "; SAFE STATE NOT CONFIRMED: " + "; ".join(failures)
             note(f"safe state: {'confirmed' if not failures else 'NOT confirmed'}")
-            recorder.close(status, reason)
+            recorder.close(status, reason, kind)
         sig.restore()
-    return RunResult(status, reason, recorder.count, recorder.peak_command, failures)
+    return RunResult(status, reason, recorder.count, recorder.peak_command, failures, kind)

@@ -29,7 +29,7 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .schema import EVENTS, REASON_BYTES, SAMPLES, SCHEMA_VERSION, STATUS
+from .schema import EVENTS, REASON_BYTES, SAMPLES, SCHEMA_VERSION, SEGMENTS, STATUS
 
 CHUNK = 4096
 BYTES_PER_SAMPLE = sum(np.dtype(f.dtype).itemsize for f in SAMPLES)
@@ -70,7 +70,9 @@ def planned_bytes(n_samples: int, n_events: int = 0) -> int:
 
 
 class Recorder:
-    def __init__(self, path: str | Path, meta: dict[str, str], clock_kind: str, flush_interval: float = 0.5):
+    def __init__(self, path: str | Path, meta: dict[str, str], clock_kind: str, flush_interval: float = 0.5,
+                 plan: list | None = None):
+        """``meta``: root attributes (lab.runmeta.run_metadata); ``plan``: the segments, stored as a table."""
         self.path = Path(path)
         self.flush_interval = flush_interval
         try:
@@ -100,6 +102,11 @@ class Recorder:
             d.attrs["description"] = fld.doc
             self.st[fld.name] = d
         self.st["state"][()] = b"running"
+        if plan is not None:
+            from .runmeta import segments_table
+
+            seg = self.f.create_dataset("plan/segments", data=segments_table(plan))
+            seg.attrs["units"] = json.dumps({f.name: f.units for f in SEGMENTS})
         g = self.f.create_group("samples")
         self.ds = {}
         for fld in SAMPLES:
@@ -165,7 +172,7 @@ class Recorder:
         self.f.flush()
         self._last_flush = time.monotonic()
 
-    def close(self, status: str, reason: str) -> bool:
+    def close(self, status: str, reason: str, stop_kind: str = "") -> bool:
         """Flush, stamp the ending into the status datasets, close. Never raises; returns whether
         the ending is in the file (if not, it is in the sidecar, or at least on stderr)."""
         if self.closed:
@@ -182,12 +189,13 @@ class Recorder:
             # keep every handle referenced, and let the caller leave with os._exit (see ``abandoned``).
             _ABANDONED.append((self.f, self.ds, self.ev, self.st))
             self._sidecar(status, f"{reason}; run file: {self.broken} (samples up to the last good flush are "
-                                  "kept; the file opens read-only)")
+                                  "kept; the file opens read-only)", stop_kind)
             return False
         stamped = False
         try:
             values = {"state": status.encode(), "reason": reason.encode("utf-8")[:REASON_BYTES],
-                      "end_time": utc_now().encode(), "n_samples": self.count, "peak_command": self.peak_command}
+                      "end_time": utc_now().encode(), "n_samples": self.count, "peak_command": self.peak_command,
+                      "stop_kind": stop_kind.encode()}
             for name, v in values.items():
                 self.st[name][()] = v
                 self.st[name].flush()
@@ -201,7 +209,7 @@ class Recorder:
             stamped = False
         self.ds, self.ev, self.st = {}, {}, {}
         if not stamped:
-            self._sidecar(status, reason)
+            self._sidecar(status, reason, stop_kind)
         return stamped
 
     @property
@@ -210,8 +218,9 @@ class Recorder:
         os._exit once everything else is done, so HDF5 never flushes it at shutdown."""
         return self.broken is not None
 
-    def _sidecar(self, status: str, reason: str) -> None:
-        record = {"status": status, "reason": reason, "end_time": utc_now(), "n_samples_flushed": self.count,
+    def _sidecar(self, status: str, reason: str, stop_kind: str = "") -> None:
+        record = {"status": status, "reason": reason, "stop_kind": stop_kind, "end_time": utc_now(),
+                  "n_samples_flushed": self.count,
                   "peak_command": self.peak_command, "run_file": str(self.path)}
         try:
             sidecar_path(self.path).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")

@@ -7,24 +7,23 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.actuator import actuator_from_toml
+from analysis.actuator import ActuatorError, actuator_from_mapping
 from analysis.curve import analyse
 from analysis.geometry import Spot, angles_from_run
 
-from .config import bench_from_toml
-from .runfile import ending, open_run, read_samples
+from .runfile import RunFileError, bench_resolved, ending, open_run, read_samples
 
 
 def run_angles(path: str | Path):
-    """(samples, AngleSeries, actuator) of a bending run, with the spot as the bench file describes it."""
+    """(samples, AngleSeries, actuator) of a bending run, with the spot as the run file records it."""
     with open_run(path) as f:
         s = read_samples(f)
-        actuator = actuator_from_toml(str(f.attrs["actuator"]))
-        surface = "active"
-        try:
-            surface = bench_from_toml(str(f.attrs["bench"])).laser.get("surface", "active")
-        except ValueError:
-            pass
+        bench = bench_resolved(f, path)
+    try:
+        actuator = actuator_from_mapping(bench["actuator"])
+        surface = bench["laser"]["surface"]
+    except (KeyError, TypeError, ActuatorError) as exc:
+        raise RunFileError(f"{path}: bench_resolved lacks a usable actuator or laser surface ({exc})") from None
     length = analyse(actuator).length
     series = angles_from_run(s["displacement"], s["laser_distance"], s["voltage_command"], length,
                              actuator.spring_outer_radius, Spot(surface))
@@ -46,7 +45,7 @@ def run_summary_lines(path: str | Path) -> list[str]:
                      "they are NaN in displacement")
     if n:
         lines.append(f"peak command: {np.max(np.abs(s['voltage_command'])) / 1e3:.4g} kV")
-    if "breakdown" in reason and n:
+    if e.stop_kind == "breakdown" and n:
         lines.append(f"failure:   breakdown at {s['voltage_command'][-1] / 1e3:.4g} kV command")
     if kind == "bending_ramp" and n:
         try:

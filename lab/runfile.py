@@ -95,6 +95,7 @@ class Ending:
     reason: str
     end_time: str | None
     watchdog: list[str] = field(default_factory=list)  # what a watchdog did, from its log
+    stop_kind: str = ""  # lab/schema.py STOP_KINDS
 
 
 def watchdog_log(path: str | Path) -> list[str]:
@@ -111,11 +112,13 @@ def ending(f: h5py.File, path: str | Path) -> Ending:
     status = _text(st["state"][()]) if st is not None else "?"
     reason = _text(st["reason"][()]) if st is not None else ""
     end = _text(st["end_time"][()]) if st is not None else ""
+    kind = _text(st["stop_kind"][()]) if st is not None and "stop_kind" in st else ""
     side = sidecar_path(path)
     if side.exists():
         try:
             rec = json.loads(side.read_text(encoding="utf-8"))
             status, reason, end = str(rec["status"]), str(rec["reason"]), str(rec.get("end_time", ""))
+            kind = str(rec.get("stop_kind", kind))
         except (OSError, ValueError, KeyError, TypeError):
             pass
     wd = watchdog_log(path)
@@ -128,7 +131,21 @@ def ending(f: h5py.File, path: str | Path) -> Ending:
             trips = [line for line in wd if "TRIP" in line or "safe state" in line or "GAVE UP" in line]
             if trips:
                 reason += "; watchdog: " + " | ".join(t.split(": ", 1)[-1] for t in trips)
-    return Ending(status, reason, end or None, wd)
+    return Ending(status, reason, end or None, wd, kind)
+
+
+def bench_resolved(f: h5py.File, path: str | Path) -> dict:
+    """The bench as the run used it (lab.runmeta.resolved_bench), as stored in the file."""
+    try:
+        return json.loads(_text(f.attrs["bench_resolved"]))
+    except (KeyError, ValueError) as exc:
+        raise RunFileError(f"{path}: no readable bench_resolved attribute (a file from before schema 2.0?): "
+                           f"{exc}") from None
+
+
+def segments(f: h5py.File) -> np.ndarray | None:
+    """The plan's segments table (lab/schema.py SEGMENTS), None in a file without one."""
+    return f["plan/segments"][()] if "plan" in f and "segments" in f["plan"] else None
 
 
 @dataclass

@@ -30,6 +30,9 @@ ROOT_ATTRS: tuple[Field, ...] = (
     Field("run_id", "", "str", "unique id of the run"),
     Field("start_time", "", "str", "ISO 8601, UTC"),
     Field("clock", "", "str", "`real` or `virtual` (simulated bench)"),
+    Field("bench_resolved", "", "str", "the bench as the run used it, JSON: every table's values (SI) with "
+          "`units` (key -> unit) and the resolved `actuator`"),
+    Field("package_versions", "", "str", "versions of the packages the run used, JSON"),
     Field("flush_interval", "s", "f8", "samples reach the disk at least this often"),
     Field("writer_pid", "", "i8", "process id of the writer (inspect uses it to tell running from interrupted)"),
     Field("writer_host", "", "str", "host name of the writer"),
@@ -43,6 +46,44 @@ STATUS: tuple[Field, ...] = (
     Field("end_time", "", "S40", "ISO 8601, UTC (empty while running or after a crash)"),
     Field("n_samples", "", "i8", "samples written (set at the end)"),
     Field("peak_command", "V", "f8", "largest voltage command of the run (set at the end)"),
+    Field("stop_kind", "", "S24", "why the run stopped, one of STOP_KINDS (below)"),
+)
+
+STOP_KINDS: dict[str, str] = {
+    "": "not stopped yet (running, or the writer died)",
+    "protocol_finished": "the plan ran to its end",
+    "breakdown": "the film broke down (monitor collapsed with current)",
+    "laser_lost": "the laser's invalid-reading streak (the spot walked off the actuator)",
+    "laser_link": "the laser link lost readings in a row (timeouts, garbled or dropped replies)",
+    "too_few_valid": "completed, but fewer valid laser readings than the protocol's minimum",
+    "output_lost": "the amplifier output collapsed with no current (tripped or disabled)",
+    "current_trip": "the current exceeded the protocol's trip",
+    "monitor": "the voltage monitor departed from the command",
+    "interrupted": "a signal (Ctrl-C, SIGTERM, SIGHUP, ...)",
+    "operator": "the operator declined or did not answer a prompt in time",
+    "watchdog": "the watchdog was lost or tripped",
+    "refused": "a safety refusal (a limit, an unverified setting)",
+    "instrument_lost": "an instrument's link was lost",
+    "instrument_error": "an instrument error (a SCPI error, a timeout)",
+    "write_error": "the run file could not be written",
+    "bug": "an unexpected error in the software",
+}
+
+SEGMENTS: tuple[Field, ...] = (
+    Field("kind", "", "S8", "`level`, `waveform` or `sine`"),
+    Field("label", "", "S48", "what the segment is (e.g. `3.5 kV`, `10 Hz`)"),
+    Field("start", "s", "f8", "planned start from the run's start (operator prompts and uploads shift it later)"),
+    Field("duration", "s", "f8", "planned duration"),
+    Field("level", "V", "f8", "level segments: the command"),
+    Field("peak", "V", "f8", "the segment's largest command"),
+    Field("frequency", "Hz", "f8", "sine segments: the drive frequency (0 otherwise)"),
+    Field("low", "V", "f8", "sine segments: the low level"),
+    Field("high", "V", "f8", "sine segments: the high level"),
+    Field("cycles", "1", "i8", "sine segments: whole cycles"),
+    Field("ramp", "s", "f8", "sine segments: the ramp from and to 0 V around a raised low level"),
+    Field("laser_distance", "m", "f8", "the spot's planned distance from the clamp (NaN if none)"),
+    Field("move_laser", "1", "i1", "1 if the operator moves the spot before the segment"),
+    Field("samples", "1", "i8", "planned samples"),
 )
 
 SAMPLES: tuple[Field, ...] = (
@@ -86,6 +127,11 @@ def markdown() -> str:
             "the file is created, so a full disk cannot. If the file could not take the ending, it is in",
             "the sidecar `<file>.status.json`; a watchdog's actions are in `<file>.watchdog.log`.", ""]
     out += table(STATUS, "dataset")
+    out += ["", "`stop_kind` values:", ""]
+    out += [f"- `{k or '(empty)'}`: {v}" for k, v in STOP_KINDS.items()]
+    out += ["", "## Dataset `plan/segments` (compound, one row per planned segment; `units` attribute: field -> unit)",
+            ""]
+    out += table(SEGMENTS, "field")
     out += ["", "## Group `samples` (equal-length 1-D datasets, chunked, extendable, fletcher32 checksums)", ""]
     out += table(SAMPLES, "dataset")
     out += ["", "## Group `events`", ""]

@@ -6,10 +6,9 @@ import argparse
 from pathlib import Path
 
 from analysis.crawler import crawl_speeds
-from protocols.load import protocol_from_toml
 
 from ..report import run_angles, run_summary_lines
-from ..runfile import open_run, read_samples
+from ..runfile import RunFileError, open_run, read_samples, segments
 
 
 def add_parser(sub) -> None:
@@ -28,7 +27,7 @@ def main(args: argparse.Namespace) -> int:
         print(line)
     with open_run(args.file) as f:
         kind = str(f.attrs.get("protocol_kind", ""))
-        ptext = str(f.attrs.get("protocol", ""))
+        table = segments(f)
         s = read_samples(f)
     fig = Path(args.figure) if args.figure else Path(args.file).with_suffix(".report.png")
     if kind == "bending_ramp":
@@ -38,10 +37,9 @@ def main(args: argparse.Namespace) -> int:
                    (s["voltage_command"], series.angle))
         print(f"figure:    {fig}")
     elif kind == "sinusoid":
-        from protocols.plan import compile_plan
-
-        plan = compile_plan(protocol_from_toml(ptext))
-        freq = {i: seg.freq for i, seg in enumerate(plan) if seg.kind == "sine"}
+        if table is None:
+            raise RunFileError(f"{args.file}: no plan/segments table (a file from before schema 2.0)")
+        freq = {i: float(row["frequency"]) for i, row in enumerate(table) if row["kind"] == b"sine"}
         speeds = crawl_speeds(s["time"], s["displacement"], s["segment"], freq)
         for c in speeds:
             print(f"crawling:  {c.frequency:g} Hz: {c.speed * 1e3:.3g} ± {c.speed_sigma * 1e3:.2g} mm/s, "

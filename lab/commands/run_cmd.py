@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -21,6 +20,7 @@ from ..config import load_bench
 from ..engine import run
 from ..operator import ConsoleOperator
 from ..recorder import Recorder, new_run_path, planned_bytes
+from ..runmeta import run_metadata
 from ..rig import Rig
 
 
@@ -112,9 +112,7 @@ def main(args: argparse.Namespace) -> int:
     path = new_run_path(args.out, protocol.name)
     rig = Rig(cfg, operator=None if cfg.kind == "simulated" else ConsoleOperator())
     try:
-        meta = {"protocol": ptext, "protocol_name": protocol.name, "protocol_kind": protocol.kind,
-                "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": json.dumps(rig.identities)}
-        recorder = Recorder(path, meta, clock_kind=cfg.clock)
+        recorder = Recorder(path, run_metadata(protocol, ptext, cfg, rig.identities), clock_kind=cfg.clock, plan=plan)
         prog = Progress(plan_samples(plan), enabled=not args.quiet)
         subs: tuple = (prog,)
         live = None

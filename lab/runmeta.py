@@ -1,0 +1,69 @@
+"""Everything a run file says about its run besides the samples, assembled in one place.
+
+``lab run``, the Python API and the tests all build a run's metadata here, so every file that
+the recorder writes can be read back by `lab report`, `lab fit` and `lab inspect` without
+re-parsing the protocol or the bench file.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from importlib import metadata
+
+import numpy as np
+
+from protocols.plan import Segment
+
+from .config import BenchConfig
+from .schema import SEGMENTS
+
+PACKAGES = ("numpy", "scipy", "h5py", "numba", "pyvisa", "pyvisa-py", "pyserial", "pydantic", "nidaqmx", "mpmath")
+
+UNITS = {
+    "amplifier.gain": "V/V", "amplifier.max_output": "V", "amplifier.dc_current": "A", "amplifier.peak_current": "A",
+    "amplifier.rms_current": "A", "amplifier.slew_rate": "V/s", "amplifier.input_range": "V",
+    "amplifier.voltage_monitor": "V/V (output per monitor volt)", "amplifier.current_monitor": "A/V",
+    "limit_voltage": "V", "source.range": "V", "source.hardware_watchdog": "s", "laser.unit": "m",
+    "laser.full_scale": "m", "laser.baud": "bit/s", "monitors.range": "V", "sim.lag_time": "s",
+    "sim.leak_resistance": "ohm", "sim.laser_offset": "m", "sim.laser_noise": "m", "sim.monitor_noise": "V",
+}
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def resolved_bench(cfg: BenchConfig) -> dict:
+    """The bench as the run used it (defaults filled in), with units; JSON-able."""
+    act = {k: v for k, v in asdict(cfg.actuator).items() if v is not None}
+    return {"name": cfg.name, "kind": cfg.kind, "clock": cfg.clock, "amplifier": asdict(cfg.amplifier),
+            "limit_voltage": cfg.limit_voltage, "source": dict(cfg.source), "laser": dict(cfg.laser),
+            "monitors": dict(cfg.monitors), "sim": dict(cfg.sim) if cfg.kind == "simulated" else None,
+            "faults": asdict(cfg.faults) if cfg.kind == "simulated" else None, "actuator": act, "units": UNITS}
+
+
+def run_metadata(protocol, protocol_text: str, cfg: BenchConfig, identities: dict[str, str]) -> dict[str, str]:
+    """The root attributes of a run file (the recorder adds its own: ids, times, the writer)."""
+    return {"protocol": protocol_text, "protocol_name": protocol.name, "protocol_kind": protocol.kind,
+            "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": json.dumps(identities),
+            "bench_resolved": json.dumps(resolved_bench(cfg)), "package_versions": json.dumps(package_versions())}
+
+
+def segments_table(plan: list[Segment]) -> np.ndarray:
+    """The plan as a structured array (lab/schema.py SEGMENTS)."""
+    dt = np.dtype([(f.name, f.dtype) for f in SEGMENTS])
+    rows = np.zeros(len(plan), dtype=dt)
+    start = 0.0
+    for i, s in enumerate(plan):
+        rows[i] = (s.kind.encode(), s.label.encode("utf-8")[:48], start, s.duration, s.level, s.peak, s.freq, s.low,
+                   s.high, s.cycles, s.ramp, np.nan if s.laser_distance is None else s.laser_distance,
+                   int(s.move_laser), s.sample_times.size)
+        start += s.duration
+    return rows
