@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-import serial
-
 from .errors import InstrumentLost
 
-PARITY = {"none": serial.PARITY_NONE, "even": serial.PARITY_EVEN, "odd": serial.PARITY_ODD}
+PARITY = {"none": "N", "even": "E", "odd": "O"}  # pyserial's PARITY_NONE, PARITY_EVEN, PARITY_ODD
 
 
 def open_port(url: str, baud: int = 9600, bytesize: int = 8, parity: str = "none", stopbits: float = 1,
-              timeout: float = 0.2) -> serial.SerialBase:
-    """Open a device path or pyserial URL (loop://, socket://...) with explicit framing."""
+              timeout: float = 0.2):
+    """Open a device path or pyserial URL (loop://, socket://...) with explicit framing (a
+    serial.SerialBase). pyserial is imported here: on POSIX it needs termios, which `lab` itself
+    does not."""
+    import serial
+
     if parity not in PARITY:
         raise ValueError(f"laser.parity: one of {', '.join(PARITY)}, got {parity!r}")
     try:

@@ -9,6 +9,7 @@ that span tables.
 
 from __future__ import annotations
 
+import os
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -103,6 +104,7 @@ class Sim(Table):
     laser_offset: Finite = 0.5e-3  # m
     laser_noise: NonNegative = 0.5e-6  # m rms
     monitor_noise: NonNegative = 1e-4  # V rms
+    laser_transport: Literal["pty", "socket"] = "pty" if os.name == "posix" else "socket"  # the LK-G link
     faults: dict[str, Any] = Field(default_factory=dict)
 
 

@@ -23,8 +23,6 @@ from drivers.function_generator import FunctionGenerator
 from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
 from drivers.scpi_meter import ScpiMonitors
 from drivers.serial_ports import open_port
-from drivers.sim.bench import SimSettings, SimulatedBench
-from drivers.sim.daq_sim import SimulatedAo
 from drivers.trek import TrekAmplifier
 from drivers.visa import open_resource
 from protocols.plan import ARB_MAX_POINTS, Segment
@@ -48,8 +46,10 @@ class Reading:
     laser_link_error: bool = False  # the reading was lost on the link (timeout, garbled or dropped reply)
 
 
-def sim_settings(cfg: BenchConfig, paced: bool) -> SimSettings:
+def sim_settings(cfg: BenchConfig, paced: bool):
     """The simulated physics a simulated bench file describes (``paced``: the laser link at its baud rate)."""
+    from drivers.sim.bench import SimSettings  # simulators are imported only for a simulated bench
+
     return SimSettings(actuator=cfg.actuator, amplifier=cfg.amplifier, faults=cfg.faults,
                        laser_surface=cfg.laser["surface"], laser_full_scale=cfg.laser["full_scale"],
                        laser_baud=cfg.laser.get("baud") if paced else None,
@@ -72,12 +72,14 @@ class Rig:
     def __init__(self, cfg: BenchConfig, operator: Operator | None = None, clock: Clock | None = None):
         self.cfg = cfg
         self.amplifier = TrekAmplifier(cfg.amplifier, cfg.limit_voltage)
-        self.sim: SimulatedBench | None = None
+        self.sim = None  # drivers.sim.bench.SimulatedBench on a simulated bench
         self.guard: Guard | None = None
         self.lock: RigLock | None = None
         self.armed = False
         if cfg.kind == "simulated":
             self.clock = clock or (VirtualClock() if cfg.clock == "virtual" else RealClock())
+            from drivers.sim.bench import SimulatedBench
+
             self.sim = SimulatedBench(sim_settings(cfg, paced=cfg.clock == "real"), self.clock)
             address, port = self.sim.generator_address, self.sim.laser_port
             self.operator: Operator = operator or CallbackOperator(self.sim.move_laser)
@@ -101,6 +103,8 @@ class Rig:
                                                    mon["voltage_channel"], mon["current_channel"])
             if cfg.source["kind"] == "daq":
                 rng = tuple(cfg.source["range"])
+                if self.sim is not None:
+                    from drivers.sim.daq_sim import SimulatedAo
                 backend = (SimulatedAo(self.sim) if self.sim is not None
                            else NidaqmxAo(cfg.source["device"], cfg.source["channel"], rng,
                                           hardware_watchdog=cfg.source.get("hardware_watchdog")))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from serial.tools import list_ports
 
 from drivers.daq import nidaqmx_available
 from drivers.visa import list_resources
@@ -16,6 +15,8 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from serial.tools import list_ports
+
     res = list_resources()
     print("VISA resources (pyvisa-py; serial, USB, GPIB):")
     for r in res or ["(none found)"]:

@@ -17,11 +17,9 @@ from protocols.plan import plan_samples
 from protocols.validate import validate
 
 from ..config import load_bench
-from ..engine import run
 from ..operator import ConsoleOperator
 from ..recorder import Recorder, new_run_path, planned_bytes
 from ..runmeta import run_metadata
-from ..rig import Rig
 
 
 def add_parser(sub) -> None:
@@ -97,6 +95,9 @@ def _live_window():
 
 
 def main(args: argparse.Namespace) -> int:
+    from ..engine import run  # the rig and its drivers, imported when a run is asked for
+    from ..rig import Rig
+
     live_cls = _live_window() if args.live else None
     ppath = _resolve(args.protocol)
     protocol, ptext = load_protocol(ppath)

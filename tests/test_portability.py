@@ -1,0 +1,82 @@
+"""`lab` where there is no pty, tty or termios (Windows): it imports, runs the simulated bench over
+socket://, and runs the hardware path against a served rig. pyserial itself needs termios on
+POSIX, so the runs block pty and tty only; the imports block all three."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from lab.config import BENCHES
+from lab.runfile import summarise
+from tests.support.served import HOLD, ServedRig, lab_command, protocol
+
+BLOCKER = Path(__file__).parent / "support" / "blocker"
+
+
+def _lab(*args, block: str, cwd=None):
+    env = {**os.environ, "PYTHONPATH": str(BLOCKER), "LAB_BLOCK": block}
+    return subprocess.run([*lab_command(), *args], capture_output=True, text=True, timeout=300, env=env, cwd=cwd)
+
+
+def test_the_blocker_blocks():
+    p = _lab("run", "--help", block="tqdm")
+    assert p.returncode != 0 and "blocked" in p.stderr
+
+
+def test_lab_imports_and_answers_without_pty_tty_termios(tmp_path):
+    for args in (["--version"], ["--help"], ["model", "--preset", "table1", "--voltages", "1kV,2kV", "--json"],
+                 ["run", "--help"], ["sim", "serve", "--help"]):
+        p = _lab(*args, block="pty,tty,termios")
+        assert p.returncode == 0, (args, p.stderr)
+    bad = tmp_path / "x.h5"
+    bad.write_bytes(b"not hdf5")
+    p = _lab("inspect", str(bad), block="pty,tty,termios")
+    assert p.returncode == 2 and "not an HDF5 file" in p.stderr
+
+
+def test_the_simulated_bench_runs_over_socket_without_a_pty(tmp_path):
+    bench = tmp_path / "sock.toml"
+    bench.write_text((BENCHES / "simulated.toml").read_text().replace("seed = 1", 'seed = 1\nlaser_transport = "socket"'))
+    p = _lab("run", "gripper_holds", "--bench", str(bench), "--out", str(tmp_path / "runs"), "--quiet",
+             block="pty,tty")
+    assert p.returncode == 0, p.stderr
+    s = summarise(next((tmp_path / "runs").glob("*.h5")))
+    assert s.status == "completed" and s.invalid_readings == 0
+
+
+@pytest.mark.skipif(os.name != "posix", reason="the served rig's signals are POSIX")
+def test_the_hardware_path_runs_without_a_pty(tmp_path):
+    rig = ServedRig(tmp_path, laser="socket")
+    try:
+        p = _lab("run", str(protocol(tmp_path, HOLD.replace("hold = 120.0", "hold = 2.0"))), "--bench", str(rig.bench),
+                 "--arm", "--out", str(tmp_path / "runs"), "--quiet", block="pty,tty")
+        assert p.returncode == 0, p.stderr
+        assert summarise(next((tmp_path / "runs").glob("*.h5"))).status == "completed"
+        assert abs(rig.output_now()) <= 1.0
+    finally:
+        rig.close()
+
+
+def test_numba_gets_a_writable_cache_when_nothing_else_is(tmp_path):
+    from analysis.numba_cache import ensure, writable
+
+    ok = tmp_path / "ok"
+    env: dict = {}
+    assert ensure(ok, env) is None and "NUMBA_CACHE_DIR" not in env  # the package folder works: numba's choice
+    env = {"NUMBA_CACHE_DIR": "/dev/null/not-a-folder"}  # a given folder that cannot be made
+    chosen = ensure(tmp_path / "ro", env, probe=lambda p: "ro" not in p.parts and writable(p))
+    assert chosen and env["NUMBA_CACHE_DIR"] == chosen and writable(Path(chosen))
+    env = {}
+    chosen = ensure(tmp_path / "ro", env, probe=lambda p: "ro" not in p.parts and writable(p))  # read-only install
+    assert chosen and env["NUMBA_CACHE_DIR"] == chosen
+
+
+def test_lab_model_runs_with_an_unusable_numba_cache_dir(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": "/dev/null/not-a-folder"}
+    p = subprocess.run([*lab_command(), "model", "--preset", "table1", "--voltages", "1kV"], capture_output=True,
+                       text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr
