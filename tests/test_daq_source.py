@@ -133,7 +133,7 @@ def test_the_daq_source_refuses_what_the_bench_does_not_allow():
         rig.arm(confirmed=True)
         with pytest.raises(SafetyError, match="outside"):
             rig.set_level(cfg.limit_voltage + 1.0)
-        src = rig.daq
+        src = rig.source.line
         with pytest.raises(SafetyError, match="outside the source range"):
             src.set_dc(-0.5)
         with pytest.raises(SafetyError, match="start and end at 0 V"):

@@ -1,0 +1,188 @@
+"""The amplifier's source behind one interface; a bench's ``source.kind`` is resolved here, once.
+
+A source works in source volts (the rig converts through the Trek virtual instrument first). Its
+safety meaning, which every kind keeps:
+
+- :meth:`Source.prepare` verifies the source (a generator's high-impedance load, its limits; a DAQ
+  line's range) and leaves 0 V at the amplifier's input; nothing may be set before it.
+- :meth:`Source.set_level` sets a level from software: it stays if the host dies (the watchdog's job).
+- :meth:`Source.play` starts a hardware-timed segment that ends at 0 V by itself.
+- :meth:`Source.check` raises if the source reports an error or its link is gone (while playing).
+- :meth:`Source.safe_state` leaves 0 V at the amplifier's input from any state, never raises, and
+  returns what it could not confirm.
+- :meth:`Source.watchdog_spec` tells the watchdog process how to do the same on its own.
+
+Adding a kind: one class registered with :func:`source_kind`, and one member of the bench model's
+``source`` union (lab/bench_model.py).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, ClassVar
+
+import numpy as np
+
+from drivers.daq_source import DaqSource, NidaqmxAo
+from drivers.function_generator import FunctionGenerator
+from drivers.visa import open_resource
+from protocols.plan import ARB_MAX_POINTS, Segment
+
+ARB_MAX_RATE = 10_000.0  # S/s for a sine played as an arbitrary waveform
+ToSource = Callable[[np.ndarray], np.ndarray]  # output volts -> source volts (refuses beyond the limit)
+
+KINDS: dict[str, type["Source"]] = {}
+
+
+def source_kind(name: str):
+    def register(cls):
+        cls.kind = name
+        KINDS[name] = cls
+        return cls
+    return register
+
+
+def open_source(cfg, sim=None) -> "Source":
+    """The source a bench describes (``sim``: the simulated bench it belongs to, if any)."""
+    return KINDS[cfg.source["kind"]].from_bench(cfg, sim)
+
+
+def sine_rate(seg: Segment, max_points: int | None) -> float:
+    """Sample rate for a sine segment rendered as one waveform: 200 points a cycle (DAQ), or as many
+    as ``max_points`` allow for the whole segment (a generator's arbitrary-waveform memory)."""
+    if max_points is None:
+        return min(100e3, 200.0 * seg.freq)
+    return min(ARB_MAX_RATE, (max_points - 2) / seg.duration)
+
+
+class Source:
+    kind: ClassVar[str]
+
+    @classmethod
+    def from_bench(cls, cfg, sim) -> "Source":  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    identity: str = ""
+
+    def prepare(self, v_low: float, v_high: float) -> None: ...
+    def set_level(self, volts: float, what: str) -> None: ...
+    def play(self, seg: Segment, to_source: ToSource) -> None: ...
+    def check(self) -> None: ...
+    def pet(self) -> None: ...
+    def safe_state(self) -> list[str]: ...
+    def watchdog_spec(self) -> dict: ...
+    def close(self) -> None: ...
+
+
+@source_kind("generator")
+class GeneratorSource(Source):
+    """One channel of a SCPI function generator (drivers.function_generator)."""
+
+    def __init__(self, address: str, channel: int, visa_library: str = "@py"):
+        self.address, self.channel, self.visa_library = address, int(channel), visa_library
+        self.gen = self._connect()
+        self.identity = self.gen.idn
+
+    @classmethod
+    def from_bench(cls, cfg, sim) -> "GeneratorSource":
+        src = cfg.source
+        address = sim.generator_address if sim is not None else src["address"]
+        return cls(address, src["channel"], src.get("visa_library", "@py"))
+
+    def _connect(self) -> FunctionGenerator:
+        return FunctionGenerator(open_resource(self.address, self.visa_library), channel=self.channel)
+
+    def prepare(self, v_low: float, v_high: float) -> None:
+        self.gen.prepare(v_low, v_high)
+
+    def set_level(self, volts: float, what: str) -> None:
+        self.gen.set_dc(volts)
+        if not self.gen.output_is_on:  # off at the start, or switched off to change function
+            self.gen.output(True)
+        self.gen.check_errors(what)
+
+    def play(self, seg: Segment, to_source: ToSource) -> None:
+        g = self.gen  # the driver switches the output off while it reconfigures
+        if seg.kind == "waveform":
+            g.upload_arb("RUN", to_source(seg.wave), seg.wave_rate)
+        elif seg.ramp > 0:  # a raised low level: one arbitrary waveform from 0 V back to 0 V
+            rate = sine_rate(seg, ARB_MAX_POINTS)
+            g.upload_arb("RUN", to_source(seg.render(rate)), rate)
+        else:
+            rest, peak = float(to_source(np.array(seg.low))), float(to_source(np.array(seg.high)))
+            g.sine(seg.freq, min(rest, peak), max(rest, peak))
+            # start and rest at the output's low level: the sine's minimum, or its maximum when inverting
+            g.burst(seg.cycles, phase_deg=-90.0 if peak >= rest else 90.0)
+        g.output(True)  # armed: the burst rests at its start level (0 V) until triggered
+        g.trigger()
+
+    def check(self) -> None:
+        self.gen.check_errors("while playing")
+
+    def pet(self) -> None:
+        pass
+
+    def safe_state(self) -> list[str]:
+        failed = self.gen.safe_state()
+        if failed:  # the link dropped: try once more on a fresh connection
+            try:
+                fresh = self._connect()
+                retry = fresh.safe_state()
+                failed = [] if not retry else failed + [f"reconnected, still: {r}" for r in retry]
+                if not retry:
+                    self.gen = fresh
+            except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise
+                failed.append(f"reconnect failed: {exc}")
+        return failed
+
+    def watchdog_spec(self) -> dict:
+        return {"kind": "generator", "address": self.address, "channel": self.channel,
+                "visa_library": self.visa_library}
+
+    def close(self) -> None:
+        self.gen.res.close()
+
+
+@source_kind("daq")
+class DaqLineSource(Source):
+    """One analog-output line of a DAQ (drivers.daq_source): no relay, its safe state is 0 V on the line."""
+
+    def __init__(self, line: DaqSource, device: str | None, channel: str):
+        self.line, self.device, self.channel = line, device, channel
+        self.identity = line.idn
+
+    @classmethod
+    def from_bench(cls, cfg, sim) -> "DaqLineSource":
+        src = cfg.source
+        rng = tuple(src["range"])
+        if sim is not None:
+            from drivers.sim.daq_sim import SimulatedAo
+
+            backend = SimulatedAo(sim)
+        else:
+            backend = NidaqmxAo(src["device"], src["channel"], rng, hardware_watchdog=src.get("hardware_watchdog"))
+        return cls(DaqSource(backend, rng), src.get("device"), src["channel"])
+
+    def prepare(self, v_low: float, v_high: float) -> None:
+        self.line.prepare(v_low, v_high)
+
+    def set_level(self, volts: float, what: str) -> None:
+        self.line.set_dc(volts)
+
+    def play(self, seg: Segment, to_source: ToSource) -> None:
+        rate = seg.wave_rate if seg.kind == "waveform" else sine_rate(seg, None)
+        self.line.play(to_source(seg.render(rate)), rate)
+
+    def check(self) -> None:
+        pass  # no error queue: a lost device raises on the next write
+
+    def pet(self) -> None:
+        self.line.pet()  # the DAQ's own watchdog timer, where the bench arms one
+
+    def safe_state(self) -> list[str]:
+        return self.line.safe_state()
+
+    def watchdog_spec(self) -> dict:
+        return {"kind": "daq", "device": self.device, "channel": self.channel}
+
+    def close(self) -> None:
+        self.line.close()
