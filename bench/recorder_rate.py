@@ -53,7 +53,16 @@ class InstantRig:
     def __init__(self):
         self.clock = VirtualClock()
 
-    def arm(self, confirmed):
+    guard = None
+    has_monitors = False
+
+    def arm(self, confirmed, log_path=None):
+        pass
+
+    def heartbeat(self, grace=0.3):
+        pass
+
+    def check_source(self):
         pass
 
     def set_level(self, v):

@@ -29,7 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DeviceError, GarbledReply, InstrumentError, InstrumentLost, InstrumentTimeout, SafetyError
+from .errors import DeviceError, GarbledReply, InstrumentError, SafetyError
+from .visa import visa_call
 
 
 @dataclass(frozen=True)
@@ -82,16 +83,7 @@ class FunctionGenerator:
 
     # ---- transport ----
     def _call(self, fn, cmd: str):
-        import pyvisa
-
-        try:
-            return fn(cmd)
-        except pyvisa.errors.VisaIOError as exc:
-            if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
-                raise InstrumentTimeout(f"generator: no reply to {cmd!r} ({exc.abbreviation})") from exc
-            raise InstrumentLost(f"generator: link error on {cmd!r} ({exc.abbreviation})") from exc
-        except (OSError, ConnectionError, pyvisa.errors.InvalidSession) as exc:
-            raise InstrumentLost(f"generator: link lost on {cmd!r} ({exc})") from exc
+        return visa_call("generator", fn, cmd)
 
     def write(self, cmd: str) -> None:
         self._call(self.res.write, cmd)

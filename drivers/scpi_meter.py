@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-from .errors import GarbledReply, InstrumentLost, InstrumentTimeout
+from .errors import GarbledReply, InstrumentLost
+from .visa import visa_call
 
 
 class ScpiMonitors:
@@ -29,23 +30,11 @@ class ScpiMonitors:
             raise InstrumentLost(f"monitor meter refused the scan (@{scan}): {err}")
         self.identity = f"{self.idn}: voltage monitor on {self.channels[0]}, current monitor on {self.channels[1]}"
 
-    def _call(self, fn, cmd: str):
-        import pyvisa
-
-        try:
-            return fn(cmd)
-        except pyvisa.errors.VisaIOError as exc:
-            if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
-                raise InstrumentTimeout(f"monitor meter: no reply to {cmd!r}") from exc
-            raise InstrumentLost(f"monitor meter: link error on {cmd!r} ({exc.abbreviation})") from exc
-        except (OSError, ConnectionError, pyvisa.errors.InvalidSession) as exc:
-            raise InstrumentLost(f"monitor meter: link lost on {cmd!r} ({exc})") from exc
-
     def _write(self, cmd: str) -> None:
-        self._call(self.res.write, cmd)
+        visa_call("monitor meter", self.res.write, cmd)
 
     def _query(self, cmd: str) -> str:
-        return str(self._call(self.res.query, cmd)).strip()
+        return str(visa_call("monitor meter", self.res.query, cmd)).strip()
 
     def read(self) -> tuple[float, float]:
         """(voltage monitor V, current monitor V); a reply that is not two finite numbers is garbled."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import socket
 
-from .errors import InstrumentLost
+from .errors import InstrumentLost, InstrumentTimeout
 
 
 def open_resource(address: str, backend: str = "@py", timeout_ms: int = 2000, rm=None):
@@ -55,3 +55,18 @@ def list_resources(backend: str = "@py") -> list[str]:
             except Exception:  # noqa: BLE001 - a bus without support (no USB/GPIB backend) lists nothing
                 continue
     return sorted(set(found))
+
+
+def visa_call(who: str, fn, cmd: str):
+    """``fn(cmd)`` on a pyvisa resource, its failures as typed errors: a timeout is InstrumentTimeout,
+    any other VISA or socket error InstrumentLost (``who`` names the instrument in the message)."""
+    import pyvisa
+
+    try:
+        return fn(cmd)
+    except pyvisa.errors.VisaIOError as exc:
+        if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
+            raise InstrumentTimeout(f"{who}: no reply to {cmd!r} ({exc.abbreviation})") from exc
+        raise InstrumentLost(f"{who}: link error on {cmd!r} ({exc.abbreviation})") from exc
+    except (OSError, ConnectionError, pyvisa.errors.InvalidSession) as exc:
+        raise InstrumentLost(f"{who}: link lost on {cmd!r} ({exc})") from exc

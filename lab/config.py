@@ -16,7 +16,7 @@ from drivers.trek import TrekSpec
 from protocols.plan import ARB_MAX_POINTS
 from protocols.validate import BenchLimits
 
-from .bench_model import TREK_RATING, Bench, problems, with_default_kinds
+from .bench_model import Bench, problems, with_default_kinds
 
 BENCHES = Path(__file__).parent / "benches"
 DEFAULT_BENCH = BENCHES / "simulated.toml"

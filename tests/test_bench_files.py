@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-from lab.config import BENCHES, BenchError, bench_from_toml, load_bench
+from lab.config import BENCHES, BenchError, bench_from_toml
 from tests.support.served import lab_command
 
 BASE = (BENCHES / "simulated.toml").read_text()

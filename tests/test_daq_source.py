@@ -26,8 +26,8 @@ from lab.rig import Rig
 from lab.runfile import read_samples, summarise
 from protocols.load import library_protocol, protocol_from_toml
 from protocols.plan import compile_plan
-from tests import test_engine
-from tests.test_engine import HOLD, RAMP, At
+from tests.support import runs
+from tests.support.runs import HOLD, RAMP, At
 
 DAQ_BENCH = BENCHES / "simulated_daq.toml"
 
@@ -47,9 +47,9 @@ def line_level(rig: Rig) -> float:
 
 
 def execute(tmp_path, text=HOLD, cfg=None, **kw):
-    """tests.test_engine.execute on the DAQ bench: it asserts the simulator ended safe (DAQ line
+    """tests.support.runs.execute on the DAQ bench: it asserts the simulator ended safe (DAQ line
     at 0 V, amplifier at 0 V, the bench's generator never switched on)."""
-    return test_engine.execute(tmp_path, text, cfg=cfg or daq_bench(), **kw)
+    return runs.execute(tmp_path, text, cfg=cfg or daq_bench(), **kw)
 
 
 def test_normal_end_and_the_levels_it_drove(tmp_path):

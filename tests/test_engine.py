@@ -13,97 +13,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.sim.faults import Faults
-from lab.config import load_bench
-from lab.engine import run
 from lab.recorder import Recorder
-from lab.rig import Rig
 from lab.runfile import read_samples, summarise
 from protocols.load import ProtocolError, protocol_from_toml
 from protocols.validate import validate
-
-HOLD = """
-[protocol]
-kind = "step_hold"
-name = "test hold"
-[hold]
-voltages = [1000.0, 2000.0]
-hold = 1.0
-rest = 0.5
-sample_rate = 20.0
-"""
-
-RAMP = """
-[protocol]
-kind = "bending_ramp"
-name = "test ramp"
-[ramp]
-mode = "staircase"
-start_voltage = 1000.0
-stop_voltage = 5000.0
-step = 500.0
-dwell = 0.5
-samples_per_step = 5
-[[laser_positions]]
-from_voltage = 0.0
-distance = 0.045
-[[laser_positions]]
-from_voltage = 3000.0
-distance = 0.025
-"""
-
-
-def bench(**faults):
-    return dataclasses.replace(load_bench(), faults=Faults(**faults))
-
-
-def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run.h5", safe=True):
-    """Run ``text`` on a fresh rig; with ``safe``, assert the simulator ended safe."""
-    cfg = cfg or bench()
-    proto = protocol_from_toml(text)
-    plan, _ = validate(proto, cfg.limits)
-    rig = Rig(cfg)
-    if patch:
-        patch(rig)
-    rec = Recorder(tmp_path / name, {"protocol": text, "protocol_name": proto.name, "protocol_kind": proto.kind,
-                                     "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": "{}"},
-                   clock_kind="virtual")
-    try:
-        result = run(proto, plan, rig, rec, armed=True, subscribers=subscribers)
-        if safe:
-            assert_safe(rig)
-    finally:
-        rig.close()
-    return result, tmp_path / name
-
-
-def assert_safe(rig: Rig) -> None:
-    """The truth is the simulator's state, not what the engine believes."""
-    sim = rig.sim
-    sim.clock.sleep(0.01)
-    sim.advance()
-    ch = sim.generator.ch[1]
-    assert not ch.output, "source output left on"
-    assert sim.generator.output_voltage(sim.clock.now()) == 0.0
-    assert ch.offset == 0.0 and not ch.burst
-    assert sim.source_voltage(sim.clock.now()) == 0.0, "source (generator or DAQ line) not at 0 V"
-    assert sim.output == 0.0, "amplifier output not at 0 V"
-
-
-class At:
-    """A subscriber that does something at the n-th sample."""
-
-    def __init__(self, n, action):
-        self.n, self.action, self.k = n, action, 0
-
-    def on_sample(self, s):
-        self.k += 1
-        if self.k == self.n:
-            self.action()
-
-    def on_event(self, t, m):
-        pass
-
+from tests.support.runs import HOLD, RAMP, At, bench, execute
 
 def test_normal_end(tmp_path):
     res, path = execute(tmp_path)

@@ -9,7 +9,7 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 import numpy as np  # noqa: E402
 
 from lab.live import LiveWindow  # noqa: E402
-from tests.test_engine import RAMP, execute  # noqa: E402
+from tests.support.runs import RAMP, execute  # noqa: E402
 
 
 def test_live_window_follows_a_run(tmp_path):

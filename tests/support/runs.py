@@ -1,13 +1,17 @@
-"""Running a shipped protocol on a bench in-process (virtual clock), for tests."""
+"""Running protocols in-process on the simulated bench (virtual clock), for tests: the truth asserted
+is the simulator's own state."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
+from drivers.sim.faults import Faults
+from lab.config import load_bench
 from lab.engine import RunResult, run
 from lab.recorder import Recorder
 from lab.rig import Rig
-from protocols.load import library_protocol, load_protocol
+from protocols.load import library_protocol, load_protocol, protocol_from_toml
 from protocols.validate import validate
 
 
@@ -25,3 +29,86 @@ def execute_on(tmp: Path, name: str, cfg) -> tuple[RunResult, object]:
         return res, rig.sim
     finally:
         rig.close()
+
+
+HOLD = """
+[protocol]
+kind = "step_hold"
+name = "test hold"
+[hold]
+voltages = [1000.0, 2000.0]
+hold = 1.0
+rest = 0.5
+sample_rate = 20.0
+"""
+
+RAMP = """
+[protocol]
+kind = "bending_ramp"
+name = "test ramp"
+[ramp]
+mode = "staircase"
+start_voltage = 1000.0
+stop_voltage = 5000.0
+step = 500.0
+dwell = 0.5
+samples_per_step = 5
+[[laser_positions]]
+from_voltage = 0.0
+distance = 0.045
+[[laser_positions]]
+from_voltage = 3000.0
+distance = 0.025
+"""
+
+
+def bench(**faults):
+    return dataclasses.replace(load_bench(), faults=Faults(**faults))
+
+
+def execute(tmp_path, text=HOLD, cfg=None, subscribers=(), patch=None, name="run.h5", safe=True):
+    """Run ``text`` on a fresh rig; with ``safe``, assert the simulator ended safe."""
+    cfg = cfg or bench()
+    proto = protocol_from_toml(text)
+    plan, _ = validate(proto, cfg.limits)
+    rig = Rig(cfg)
+    if patch:
+        patch(rig)
+    rec = Recorder(tmp_path / name, {"protocol": text, "protocol_name": proto.name, "protocol_kind": proto.kind,
+                                     "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": "{}"},
+                   clock_kind="virtual")
+    try:
+        result = run(proto, plan, rig, rec, armed=True, subscribers=subscribers)
+        if safe:
+            assert_safe(rig)
+    finally:
+        rig.close()
+    return result, tmp_path / name
+
+
+def assert_safe(rig: Rig) -> None:
+    """The truth is the simulator's state, not what the engine believes."""
+    sim = rig.sim
+    sim.clock.sleep(0.01)
+    sim.advance()
+    ch = sim.generator.ch[1]
+    assert not ch.output, "source output left on"
+    assert sim.generator.output_voltage(sim.clock.now()) == 0.0
+    assert ch.offset == 0.0 and not ch.burst
+    assert sim.source_voltage(sim.clock.now()) == 0.0, "source (generator or DAQ line) not at 0 V"
+    assert sim.output == 0.0, "amplifier output not at 0 V"
+
+
+class At:
+    """A subscriber that does something at the n-th sample."""
+
+    def __init__(self, n, action):
+        self.n, self.action, self.k = n, action, 0
+
+    def on_sample(self, s):
+        self.k += 1
+        if self.k == self.n:
+            self.action()
+
+    def on_event(self, t, m):
+        pass
