@@ -32,7 +32,7 @@ def recorder_rate(d: Path, n: int) -> float:
     rec = Recorder(d / "rec.h5", {}, "virtual", flush_interval=0.5)
     t = time.perf_counter()
     for k in range(n):
-        rec.append(time=k * 1e-3, voltage_command=1000.0, voltage_monitor=1000.0, current_monitor=1e-6,
+        rec.append(time=k * 1e-3, time_planned=k * 1e-3, voltage_command=1000.0, voltage_monitor=1000.0, current_monitor=1e-6,
                    displacement=1e-3, laser_distance=0.03, laser_state=0, segment=1)
     rec.close("completed", "bench")
     return n / (time.perf_counter() - t)

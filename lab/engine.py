@@ -220,11 +220,11 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
 
             def command(t: float, seg=seg, seg_start=seg_start) -> float:
                 return float(seg.command(t - seg_start))
-            def take(i=i, command=command, distance=distance):
+            def take(i=i, command=command, distance=distance, planned=math.nan):
                 r = rig.read()
                 t = clock.now() - t0
                 cmd = command(t)
-                sample = dict(time=t, voltage_command=cmd, voltage_monitor=r.voltage_monitor,
+                sample = dict(time=t, time_planned=planned, voltage_command=cmd, voltage_monitor=r.voltage_monitor,
                               current_monitor=r.current_monitor,
                               displacement=r.laser.value if r.laser.ok else math.nan,
                               laser_distance=distance, laser_state=LASER_STATE_CODES[r.laser.state.value], segment=i)
@@ -234,14 +234,19 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                 return t, cmd, r
             next_check = started + SOURCE_CHECK_PERIOD
             late_noted = False
-            for ts in seg.sample_times:
+            seg_end = t0 + t_seg + seg.duration
+            for k, ts in enumerate(seg.sample_times):
                 due = t0 + t_seg + ts
                 wait_until(due, seg, command, started, take)
                 sig.check()
+                if clock.now() > seg_end + 1e-9 and ts < seg.duration:  # behind: the segment ends on the clock
+                    note(f"segment {i}: {seg.sample_times.size - k} of {seg.sample_times.size} planned samples "
+                         "skipped: sampling fell behind and the segment ended on the clock")
+                    break
                 if not late_noted and clock.now() - due > LATE:
                     late_noted = True
                     note(f"sampling behind the plan by {clock.now() - due:.3g} s in segment {i}")
-                t, cmd, r = take()
+                t, cmd, r = take(planned=t_seg + ts)
                 monitor.check(seg, cmd, r, t - started)
                 if seg.kind != "level" and t >= next_check:
                     rig.check_source()

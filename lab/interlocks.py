@@ -84,8 +84,10 @@ class InterlockMonitor:
             self.recent.append((since_change, vm))
             while self.recent and self.recent[0][0] < since_change - 1.0 / seg.freq:
                 self.recent.popleft()
+            span = self.recent[-1][0] - self.recent[0][0]
             full_cycle = (seg.ramp + 1.5 / seg.freq + s.settle_time < since_change
-                          < seg.ramp + seg.cycles / seg.freq)
+                          < seg.ramp + seg.cycles / seg.freq
+                          and len(self.recent) >= 8 and span >= 0.75 / seg.freq)  # a cycle seen, not a stall
             collapsed = full_cycle and max(v for _, v in self.recent) < 0.5 * seg.high
         collapsed = collapsed or (abs(im) > s.current_trip and command > ENERGISED and vm < 0.5 * command)
         if not collapsed:

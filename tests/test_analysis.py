@@ -197,7 +197,7 @@ def test_bad_files_get_clear_errors(ramp_file, tmp_path):
 def test_interrupted_file_is_read_but_not_written(tmp_path):
     path = tmp_path / "crash.h5"
     code = (f"import os\nfrom lab.recorder import Recorder\nr = Recorder({str(path)!r}, {{'protocol_kind': 'bending_ramp'}}, 'virtual')\n"
-            "for k in range(100):\n    r.append(time=k*0.1, voltage_command=0.0, voltage_monitor=0.0, current_monitor=0.0,"
+            "for k in range(100):\n    r.append(time=k*0.1, time_planned=k*0.1, voltage_command=0.0, voltage_monitor=0.0, current_monitor=0.0,"
             " displacement=1e-3, laser_distance=0.03, laser_state=0, segment=0)\nr.flush()\nos._exit(1)\n")
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=False, timeout=60)
     p = lab("inspect", str(path), "--json")

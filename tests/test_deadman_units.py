@@ -267,3 +267,24 @@ def test_a_continuous_ramp_polls_the_generator_while_it_plays(tmp_path, fault, w
     with open_run(tmp_path / "run.h5") as f:
         t = read_samples(f)["time"]
     assert 9.9 < t[-1] < 11.5  # noticed within the 1 s polling period
+
+
+def test_a_hold_ends_on_the_clock_even_when_sampling_falls_behind(tmp_path):
+    """Finding of issue #11: a 60 s hold at 500 Hz lasted 64.7 s, because every planned sample was
+    taken however late. Now a segment ends on the clock; late samples say so (time_planned), and
+    samples due after the end are skipped with an event."""
+    text = ('[protocol]\nkind="step_hold"\nname="fast"\n[hold]\nvoltages=[1000.0]\nhold=2.0\nrest=0.0\n'
+            'sample_rate=600.0\n')
+    cfg = dataclasses.replace(load_bench(), clock="real")
+    res, _ = _execute(tmp_path, text, cfg)
+    assert res.status == "completed", res.reason
+    with open_run(tmp_path / "run.h5") as f:
+        s = read_samples(f)
+        events = [m.decode() if isinstance(m, bytes) else m for m in f["events/message"][:]]
+    hold = s["segment"] == 1
+    t, planned = s["time"][hold], s["time_planned"][hold]
+    start = planned[0] - 1 / 600.0
+    assert t[-1] - start < 2.0 + 0.05  # the hold lasted its planned 2 s, not longer
+    assert np.all(t >= planned - 1e-9)  # never early
+    if hold.sum() < 1200:
+        assert any("skipped" in e and "ended on the clock" in e for e in events)
