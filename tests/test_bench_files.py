@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import subprocess
+import sys
 
 import pytest
 
@@ -113,3 +114,57 @@ def test_bad_input_is_exit_2_and_a_failed_run_exit_1(tmp_path):
     faults.write_text(BASE.replace("[sim.faults]", "[sim.faults]\nserial_timeout_rate = 1.0"))
     p = _lab("run", "gripper_holds", "--bench", str(faults), "--out", str(tmp_path / "runs"), "--quiet")
     assert p.returncode == 1 and "laser link failing" in p.stderr
+
+
+def test_a_sine_drive_is_bounded_by_its_whole_cycles(tmp_path):
+    """frequencies = [1e-6] passed validation: 800 M samples over 23 days (rounding up to whole
+    cycles was ignored); memory grew 250 MB/s while it compiled."""
+    p = tmp_path / "slow.toml"
+    p.write_text("[protocol]\nkind = 'sinusoid'\nname = 's'\n[drive]\nlow_voltage = 0.0\nhigh_voltage = 1000.0\n"
+                 "frequencies = [1e-6]\nduration = 1.0\n")
+    r = _lab("run", str(p), "--out", str(tmp_path / "runs"), "--quiet")
+    assert r.returncode == 2 and "too long" in r.stderr and "whole cycles" in r.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+PTY_DRIVER = """
+import os, pty, select, sys, time
+key, argv = bytes([int(sys.argv[1])]), sys.argv[2:]
+pid, fd = pty.fork()
+if pid == 0:
+    try:
+        os.execv(argv[0], argv)
+    finally:
+        os._exit(99)
+out, end, sent = b"", time.monotonic() + 100, False
+while time.monotonic() < end:
+    if not sent and b"Type ARM" in out:
+        os.write(fd, key)
+        sent = True
+    if select.select([fd], [], [], 0.1)[0]:
+        try:
+            chunk = os.read(fd, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        out += chunk
+_, status = os.waitpid(pid, 0)
+sys.stdout.write(out.decode("utf-8", "replace"))
+sys.exit(os.WEXITSTATUS(status))
+"""
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs a pty")
+@pytest.mark.parametrize("key", [4, 3], ids=["ctrl-d", "ctrl-c"])
+def test_ctrl_d_or_ctrl_c_at_the_arm_prompt_is_a_clean_refusal(tmp_path, key):
+    """The typed ARM confirmation, read from a terminal: Ctrl-D (end of input) and Ctrl-C were tracebacks."""
+    bench = tmp_path / "hw.toml"
+    bench.write_text('[bench]\nkind = "hardware"\n[amplifier]\nlimit_voltage = 6500.0\n[source]\n'
+                     'address = "TCPIP0::127.0.0.1::9::SOCKET"\n[laser]\nport = "/dev/null"\n'
+                     '[actuator]\npreset = "table1"\nshear_modulus = 15e3\nspring_rate = 200.0\n')
+    r = subprocess.run([sys.executable, "-c", PTY_DRIVER, str(key), *lab_command(), "run", "gripper_holds", "--bench",
+                        str(bench), "--out", str(tmp_path / "runs"), "--quiet"], capture_output=True, text=True,
+                       timeout=150)
+    assert r.returncode == 2 and "not armed" in r.stdout and "Traceback" not in r.stdout, r.stdout
+    assert not (tmp_path / "runs").exists()
