@@ -182,7 +182,7 @@ class DaqLineSource(Source):
         return self.line.safe_state()
 
     def watchdog_spec(self) -> dict:
-        return {"kind": "daq", "device": self.device, "channel": self.channel}
+        return {"kind": "daq", "device": self.device, "channel": self.channel, "range": list(self.line.ao_range)}
 
     def close(self) -> None:
         self.line.close()

@@ -91,20 +91,22 @@ def _generator_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[s
 
 
 def _daq_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:
-    """(test, safe) for a DAQ AO line: 0 V through a fresh task (the dead run's tasks died with it)."""
+    """(test, safe) for a DAQ AO line: the driver's own safe state on a fresh task (the dead run's
+    tasks died with it)."""
     from drivers.daq import import_nidaqmx
+    from drivers.daq_source import NidaqmxAo
 
-    nidaqmx = import_nidaqmx(spec["device"])
-    line = f"{spec['device']}/{spec['channel']}"
+    rng = tuple(spec.get("range", (-10.0, 10.0)))
 
     def test() -> None:
         import_nidaqmx(spec["device"])
 
     def safe() -> list[str]:
-        with nidaqmx.Task() as t:
-            t.ao_channels.add_ao_voltage_chan(line)
-            t.write(0.0, auto_start=True)
-        return []
+        ao = NidaqmxAo(spec["device"], spec["channel"], rng)
+        try:
+            return ao.safe_state()
+        finally:
+            ao.close()
     return test, safe
 
 
