@@ -23,6 +23,7 @@ import pytest
 from lab.config import BENCHES
 from lab.runfile import open_run, read_samples, summarise, verify
 from protocols.load import library_protocol
+from tests.support.runs import RAMP
 from tests.support.served import ENERGISED, HOLD, Run, ServedRig, lab_command, protocol
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="the served rig's laser is a pty")
@@ -135,26 +136,7 @@ def test_sighup_goes_through_the_safe_path(rig, tmp_path):
     assert summarise(run.file()).status == "aborted"
 
 
-RAMP_PROMPT = """
-[protocol]
-kind = "bending_ramp"
-name = "ramp with a prompt"
-[ramp]
-mode = "staircase"
-start_voltage = 2000.0
-stop_voltage = 4000.0
-step = 1000.0
-dwell = 1.0
-samples_per_step = 10
-[[laser_positions]]
-from_voltage = 0.0
-distance = 0.045
-[[laser_positions]]
-from_voltage = 3000.0
-distance = 0.025
-[stop]
-prompt_timeout = 2.0
-"""
+RAMP_PROMPT = RAMP.replace('name = "test ramp"', 'name = "ramp with a prompt"') + "\n[stop]\nprompt_timeout = 2.0\n"
 
 
 def test_the_operator_prompt_is_at_0_V_and_times_out(rig, tmp_path):
