@@ -25,7 +25,7 @@ from lab.recorder import Recorder  # noqa: E402
 from lab.rig import Reading, Rig  # noqa: E402
 from lab.schema import SAMPLES  # noqa: E402
 from protocols.load import protocol_from_toml  # noqa: E402
-from protocols.validate import validate  # noqa: E402
+from lab.preflight import validate  # noqa: E402
 
 
 def recorder_rate(d: Path, n: int) -> float:

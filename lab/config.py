@@ -14,7 +14,7 @@ from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping, ch
 from drivers.sim.faults import Faults
 from drivers.trek import TrekSpec
 from protocols.plan import ARB_MAX_POINTS
-from protocols.validate import BenchLimits
+from lab.preflight import BenchLimits
 
 from .bench_model import Bench, problems, with_default_kinds
 
@@ -53,7 +53,7 @@ class BenchConfig:
             source_load=str(self.source.get("load", "INF")), arb_supported=True,
             arb_max_points=None if self.source["kind"] == "daq" else ARB_MAX_POINTS,
             laser_rate=(0.8 * baud / 150.0) if baud else None, laser_full_scale=self.laser.get("full_scale"),
-            actuator=self.actuator)
+            actuator=self.actuator, amplifier=self.amplifier)
 
 
 def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = None) -> BenchConfig:

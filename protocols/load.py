@@ -2,7 +2,7 @@
 
 A protocol file has ``[protocol]`` (``kind``, ``name``) and one body table: ``[ramp]`` for
 ``bending_ramp``, ``[drive]`` for ``sinusoid``, ``[hold]`` for ``step_hold``; optional ``[stop]``
-and, for the ramp, ``[[laser_positions]]``. Nothing here knows the bench; protocols.validate checks
+and, for the ramp, ``[[laser_positions]]``. Nothing here knows the bench; lab.preflight checks
 a parsed protocol against one.
 """
 

@@ -24,7 +24,7 @@ from lab.rig import Rig
 from lab.runfile import open_run, read_samples, summarise
 from protocols.load import ProtocolError, protocol_from_toml
 from protocols.plan import compile_plan
-from protocols.validate import validate
+from lab.preflight import validate
 from tests.support.served import lab_command
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from lab.recorder import Recorder
 from lab.runfile import read_samples, summarise
 from protocols.load import ProtocolError, protocol_from_toml
-from protocols.validate import validate
+from lab.preflight import validate
 from tests.support.runs import HOLD, RAMP, At, bench, execute
 
 def test_normal_end(tmp_path):

@@ -13,7 +13,7 @@ import pytest
 from lab.config import BenchError, bench_from_toml, load_bench
 from protocols.load import LIBRARY, ProtocolError, load_protocol, protocol_from_toml
 from protocols.plan import compile_plan
-from protocols.validate import validate
+from lab.preflight import validate
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,7 +14,7 @@ from analysis.errors import InputError
 from drivers.errors import SafetyError
 from protocols.load import library_protocol, load_protocol
 from protocols.plan import plan_samples
-from protocols.validate import validate
+from lab.preflight import validate
 
 from ..config import load_bench
 from ..operator import ConsoleOperator

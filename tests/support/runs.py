@@ -12,7 +12,7 @@ from lab.engine import RunResult, run
 from lab.recorder import Recorder
 from lab.rig import Rig
 from protocols.load import library_protocol, load_protocol, protocol_from_toml
-from protocols.validate import validate
+from lab.preflight import validate
 
 
 def execute_on(tmp: Path, name: str, cfg) -> tuple[RunResult, object]:

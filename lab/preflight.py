@@ -1,9 +1,11 @@
-"""A protocol against the bench's limits, before anything is armed: every violation at once, by name.
+"""Pre-flight: a protocol's plan against the rig, before anything is armed; every violation at once.
 
-Currents use the actuator's capacitance from the model (analysis.electrical) at the largest
-stretch it can reach (its failure state), so the estimate is conservative: I = C dV/dt for
-hardware-timed waveforms, and for a level step the charge C·ΔV against what the amplifier can
-deliver within its 1 ms peak rating.
+Lives in lab/ (it knows the amplifier, the source and the laser; protocols/ knows only time).
+Currents use the actuator's capacitance from the model (analysis.electrical) at the largest stretch
+it can reach (its failure state), so the estimate is conservative. Hardware-timed segments go
+through the Trek virtual instrument's ``check_waveform``, the one current policy (I = C dV/dt; the
+1 ms peak rating, the DC rating beyond 1 ms, the rms rating; slew); a level step is the charge C·ΔV
+against what the amplifier's peak rating delivers within that same 1 ms.
 """
 
 from __future__ import annotations
@@ -15,10 +17,10 @@ import numpy as np
 from analysis.actuator import Actuator
 from analysis.curve import analyse
 from analysis.electrical import capacitance
-
-from .load import ProtocolError
-from .model import Protocol
-from .plan import ARB_MAX_POINTS, ARB_MIN_POINTS_PER_CYCLE, Segment, compile_plan
+from drivers.trek import TrekAmplifier, TrekSpec
+from protocols.load import ProtocolError
+from protocols.model import Protocol
+from protocols.plan import ARB_MAX_POINTS, ARB_MIN_POINTS_PER_CYCLE, Segment, compile_plan
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,7 @@ class BenchLimits:
     laser_rate: float | None  # polls/s the laser link sustains (None: no laser)
     laser_full_scale: float | None  # m
     actuator: Actuator | None
+    amplifier: TrekSpec  # the current policy: drivers.trek.TrekAmplifier.check_waveform
 
 
 def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tuple[list[Segment], list[str]]:
@@ -98,8 +101,8 @@ def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tupl
 
 
 def _check_currents(segs: list[Segment], c: float, limits: BenchLimits, problems: list[str]) -> None:
+    amp = TrekAmplifier(limits.amplifier, limits.limit_voltage)
     prev = 0.0
-    worst_rms = 0.0
     for s in segs:
         if s.move_laser and s is not segs[0]:
             prev = 0.0  # the engine brings the output to 0 V while the operator moves the spot
@@ -113,20 +116,10 @@ def _check_currents(segs: list[Segment], c: float, limits: BenchLimits, problems
         if s.kind == "waveform":
             t = np.arange(s.wave.size) / s.wave_rate
             v = s.wave
-        else:
-            n = max(64, int(64 * min(s.cycles, 4)))
-            t = np.linspace(0, min(s.cycles, 4) / s.freq, n)
+        else:  # the ramps and the first cycles (the current repeats every cycle)
+            span = min(s.duration, s.ramp + 4.0 / s.freq)
+            t = np.linspace(0.0, span, max(256, int(256 * span * s.freq)))
             v = s.command(t)
-        dvdt = np.diff(v) / np.diff(t)
-        slew = float(np.max(np.abs(dvdt)))
-        if slew > limits.slew_rate:
-            problems.append(f"{s.label}: slew {slew:.3g} V/s exceeds the amplifier's {limits.slew_rate:.3g} V/s")
-        i = c * dvdt
-        ipk = float(np.max(np.abs(i)))
-        if ipk > limits.dc_current:
-            problems.append(f"{s.label}: peak current {ipk * 1e3:.3g} mA into {c * 1e9:.3g} nF exceeds the "
-                            f"{limits.dc_current * 1e3:g} mA rating")
-        worst_rms = max(worst_rms, float(np.sqrt(np.mean(i**2))))
+        for bad in amp.check_waveform(t, v, c):
+            problems.append(f"{s.label}: {bad} into {c * 1e9:.3g} nF")
         prev = float(v[-1])
-    if worst_rms > limits.rms_current:
-        problems.append(f"rms current {worst_rms * 1e3:.3g} mA exceeds the {limits.rms_current * 1e3:g} mA rating")
