@@ -20,7 +20,6 @@ import numpy as np
 from .daq import device_identity, import_nidaqmx
 from .errors import InstrumentLost, SafetyError
 
-SINE_SAMPLES_PER_CYCLE = 200
 MAX_AO_RATE = 100e3  # S/s; below what NI multifunction devices sustain on one AO line
 
 
@@ -68,28 +67,17 @@ class DaqSource:
         self._check(np.array([float(volts)]))
         self.backend.level(float(volts))
 
-    def play(self, volts: np.ndarray, rate: float, rest: float = 0.0) -> None:
-        """Play a waveform once at ``rate`` S/s; it must end at ``rest`` (0 V unless a sine's low)."""
+    def play(self, volts: np.ndarray, rate: float) -> None:
+        """Play a waveform once at ``rate`` S/s; it must start and end at 0 V, where the line then rests."""
         v = np.asarray(volts, dtype=float)
         if v.ndim != 1 or v.size < 2:
             raise SafetyError("DAQ: a waveform needs at least 2 samples")
         if not (math.isfinite(rate) and 0 < rate <= MAX_AO_RATE):
             raise SafetyError(f"DAQ: sample rate {rate!r} S/s must be in (0, {MAX_AO_RATE:g}]")
         self._check(v)
-        if abs(v[-1] - rest) > 1e-9 or abs(v[0] - rest) > 1e-9:
-            raise SafetyError(f"DAQ: the waveform must start and end at {rest:g} V")
+        if abs(v[-1]) > 1e-9 or abs(v[0]) > 1e-9:
+            raise SafetyError("DAQ: the waveform must start and end at 0 V")
         self.backend.play(v, float(rate))
-
-    def sine(self, freq: float, v_low: float, v_high: float, cycles: int) -> None:
-        """``cycles`` whole cycles between v_low and v_high, starting and resting at v_low."""
-        if not (math.isfinite(freq) and freq > 0 and int(cycles) >= 1):
-            raise SafetyError(f"DAQ: sine of {freq!r} Hz x {cycles!r} cycles")
-        rate = min(MAX_AO_RATE, SINE_SAMPLES_PER_CYCLE * freq)
-        n = int(round(int(cycles) * rate / freq))
-        t = np.arange(n + 1) / rate
-        v = v_low + (v_high - v_low) * 0.5 * (1.0 - np.cos(2.0 * np.pi * freq * t))
-        v[-1] = v_low  # whole cycles: the last sample is the low level exactly
-        self.play(v, rate, rest=v_low)
 
     def safe_state(self) -> list[str]:
         """0 V on the line and every task closed, from any state; never raises."""

@@ -36,6 +36,7 @@ from .sources import Source, open_source
 COMMAND_GRACE = 5.0  # s a source command may take (a VISA timeout is 2 s) before the heartbeat stops
 READ_GRACE = 1.0  # s a reading may take (the laser's timeout is 0.2 s)
 WAIT_GRACE = 0.3  # s between the engine's own ticks while it waits
+SAFE_STATE_GRACE = 15.0  # s the run's own safe state may take (commands, and a reconnect at 2 s timeouts)
 
 
 @dataclass
@@ -191,6 +192,8 @@ class Rig:
     # ---- the safety guarantee ----
     def safe_state(self) -> list[str]:
         """Amplifier commanded to 0 V and source output off, from any state; never raises."""
+        if self.guard is not None:  # a slow safe state (a reconnect) must not look like a hung run
+            self.guard.alive(SAFE_STATE_GRACE)
         try:
             failed = self.source.safe_state() if self.source is not None else ["no source was opened"]
         except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import socket
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -218,6 +217,3 @@ def verify(path: str | Path) -> list[str]:
             problems.append(f"root attributes: {type(exc).__name__}: {exc}")
     return problems
 
-
-def warn(message: str) -> None:
-    print(f"warning: {message}", file=sys.stderr)

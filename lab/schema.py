@@ -89,7 +89,8 @@ SEGMENTS: tuple[Field, ...] = (
 SAMPLES: tuple[Field, ...] = (
     Field("time", "s", "f8", "from the run's start, when the sample was taken"),
     Field("time_planned", "s", "f8", "from the run's start, when the plan wanted it (late samples show the lag; "
-          "samples due after their segment's end are skipped, so a segment ends on the clock)"),
+          "samples due after their segment's end are skipped, so a segment ends on the clock; NaN for the "
+          "reading recorded when an interlock acted between samples)"),
     Field("voltage_command", "V", "f8", "commanded voltage at the amplifier output"),
     Field("voltage_monitor", "V", "f8", "amplifier voltage monitor, scaled to the output (NaN if not measured)"),
     Field("current_monitor", "A", "f8", "amplifier current monitor, scaled (NaN if not measured)"),

@@ -199,7 +199,7 @@ def main(argv: list[str]) -> int:
         if msg == b"done":
             log("released: the run made the bench safe itself")
             return 0
-        if msg is EOF or (msg is not None and msg == EOF):
+        if msg == EOF:
             reason = "the run's pipe closed without a release (the run process died)"
         elif now - last > timeout:
             reason = f"no heartbeat for {now - last:.3f} s (timeout {timeout:g} s): the run is hung or stopped"

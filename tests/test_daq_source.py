@@ -159,8 +159,13 @@ def test_nidaqmx_source_levels_waveforms_and_safe_state(fake_nidaqmx):
     src.play(wave, 1000.0)  # the level's task is closed first, or the line would be reserved
     assert ("timing", 1000.0, AcquisitionType.FINITE, wave.size) in fake_nidaqmx.log
     assert fake_nidaqmx.level == 0.0  # played whole: rests at its last sample
-    src.sine(20.0, 0.0, 6.0, 3)
+    seg = compile_plan(protocol_from_toml(
+        "[protocol]\nkind='sinusoid'\nname='s'\n[drive]\nlow_voltage=2000.0\nhigh_voltage=6000.0\n"
+        "frequencies=[20.0]\ncycles=3\nsettle_time=0.0\n"))[0]
+    src.play(seg.render(4000.0) / 1000.0, 4000.0)  # a raised-low sine: ramps back to 0 V inside the waveform
     assert fake_nidaqmx.level == 0.0
+    with pytest.raises(SafetyError, match="start and end at 0 V"):
+        src.play(np.full(100, 2.0), 1000.0)  # a waveform resting at a raised level is refused
     src.set_dc(4.0)
     assert src.safe_state() == []
     assert fake_nidaqmx.level == 0.0 and all(t.closed for t in fake_nidaqmx.tasks)

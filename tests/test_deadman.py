@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import random
 import resource
-import shutil
 import signal
 import subprocess
 import time
@@ -174,9 +173,10 @@ def test_breakdown_during_a_hold_with_no_samples_is_seen(tmp_path):
         t0 = time.monotonic()
         run = Run(rig, protocol(tmp_path, HOLD_NO_SAMPLES))
         code, _, err = run.wait(timeout=120)
-        assert time.monotonic() - t0 < 60
-        assert code == 0 and "breakdown" in err or "breakdown" in summarise(run.file()).reason
-        assert rig.zero_since(t0, hold=0.3) < 60
+        s = summarise(run.file())
+        assert code == 0 and s.status == "completed" and "breakdown" in s.reason, err
+        assert time.monotonic() - t0 < 30  # seen at once, not after the 600 s hold
+        assert rig.zero_since(t0, hold=0.3) < 30
         assert abs(rig.output_now()) <= 1.0
     finally:
         rig.close()
@@ -328,8 +328,9 @@ def test_sim_serve_stops_on_sigterm(tmp_path):
     rig = ServedRig(tmp_path)
     rig.proc.send_signal(signal.SIGTERM)
     assert rig.proc.wait(timeout=10) == 0
-    assert shutil.which  # the truth file is whole
-    assert all("output" in r for r in rig.truth())
+    rows = rig.truth()
+    assert rows and all(set(r) == {"t", "output", "output_on"} for r in rows)  # every line whole
+    assert all(b["t"] >= a["t"] for a, b in zip(rows, rows[1:]))
 
 
 def test_the_served_laser_over_socket_url(tmp_path):

@@ -272,13 +272,16 @@ def test_a_continuous_ramp_polls_the_generator_while_it_plays(tmp_path, fault, w
 def test_a_hold_ends_on_the_clock_even_when_sampling_falls_behind(tmp_path):
     """Finding of issue #11: a 60 s hold at 500 Hz lasted 64.7 s, because every planned sample was
     taken however late. Now a segment ends on the clock; late samples say so (time_planned), and
-    samples due after the end are skipped with an event."""
-    text = ('[protocol]\nkind="step_hold"\nname="fast"\n[hold]\nvoltages=[1000.0]\nhold=2.0\nrest=0.0\n'
-            'sample_rate=600.0\n')
-    cfg = dataclasses.replace(load_bench(), clock="real")
-    res, _ = _execute(tmp_path, text, cfg)
-    assert res.status == "completed", res.reason
-    with open_run(tmp_path / "run.h5") as f:
+    samples due after the end are skipped with an event. End to end: lab run, real clock."""
+    bench = tmp_path / "real.toml"
+    bench.write_text((BENCHES / "simulated.toml").read_text().replace('clock = "virtual"', 'clock = "real"'))
+    proto = tmp_path / "fast.toml"
+    proto.write_text('[protocol]\nkind="step_hold"\nname="fast"\n[hold]\nvoltages=[1000.0]\nhold=2.0\nrest=0.0\n'
+                     'sample_rate=600.0\n')
+    p = subprocess.run([*lab_command(), "run", str(proto), "--bench", str(bench), "--out", str(tmp_path / "runs"),
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    with open_run(next((tmp_path / "runs").glob("*.h5"))) as f:
         s = read_samples(f)
         events = [m.decode() if isinstance(m, bytes) else m for m in f["events/message"][:]]
     hold = s["segment"] == 1

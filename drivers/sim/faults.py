@@ -31,7 +31,7 @@ class Faults:
         out = cls()
         for k, v in data.items():
             if k.endswith("_rate"):
-                if not isinstance(v, (int, float)) or not 0 <= v <= 1:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
                     raise ValueError(f"{where}.{k}: a probability in [0, 1], got {v!r}")
                 v = float(v)
             elif k in ("laser_invalid", "laser_over_range"):

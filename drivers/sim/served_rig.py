@@ -33,7 +33,6 @@ class ServedRig:
         self.period = period
         self._truth: TextIO | None = open(truth, "a", buffering=1, encoding="utf-8") if truth else None
         self._stop = threading.Event()
-        self._last: tuple[float, bool] | None = None
         self._thread = threading.Thread(target=self._physics, name="served-physics", daemon=True)
         self._thread.start()
 
@@ -65,7 +64,6 @@ class ServedRig:
         b = self.bench
         out, on = float(b.output), bool(b.generator.ch[1].output)
         self._truth.write(json.dumps({"t": time.monotonic(), "output": out, "output_on": on}) + "\n")
-        self._last = (out, on)
 
     def refuse_generator(self, seconds: float) -> None:
         """The generator drops its connections and refuses new ones for ``seconds``."""
