@@ -10,19 +10,25 @@ import math
 import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Annotated, Any, Literal, Mapping
 
 import numpy as np
+from pydantic import Field, ValidationError
 
 from scipy.constants import epsilon_0 as EPSILON_0  # CODATA value of the installed SciPy
 
 from .errors import InputError
+from .inputs import Positive, Table, Whole, problem_lines
 
 __all__ = ["Actuator", "ActuatorError", "TABLE1", "EPSILON_0", "load_actuator", "actuator_from_mapping", "check_input"]
 
 
 class ActuatorError(InputError):
-    """A bad actuator description; the message names the key and the reason."""
+    """A bad actuator description; one line per problem, each naming the key and the reason."""
+
+    def __init__(self, message: str, problems: list[str] | None = None):
+        super().__init__(message)
+        self.problems = problems if problems is not None else [message]
 
 
 @dataclass(frozen=True)
@@ -167,75 +173,77 @@ TABLE1 = Actuator(
 
 PRESETS = {"table1": TABLE1}
 
+class ActuatorTable(Table):
+    """``[actuator]`` as written: every key optional here, because ``preset`` may fill them in."""
+
+    preset: Literal["table1"] | None = None
+    spring_modulus: Positive | None = None
+    spring_poisson: Annotated[float, Field(gt=-1.0, le=0.5, allow_inf_nan=False)] | None = None
+    shear_modulus: Positive | None = None
+    prestretch_long: Positive | None = None
+    prestretch_circ: Positive | None = None
+    precompression: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] | None = None
+    film_thickness: Positive | None = None
+    spring_free_length: Positive | None = None
+    spring_outer_radius: Positive | None = None
+    wire_diameter: Positive | None = None
+    coils: Positive | None = None
+    active_layers: Annotated[Whole, Field(ge=1)] | None = None
+    relative_permittivity: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] | None = None
+    breakdown_field: Positive | None = None
+    stretch_limit: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] | None = None
+    spring_rate: Positive | None = None
+    spring_bending_stiffness: Positive | None = None
+
+
 _OPTIONAL = ("spring_rate", "spring_bending_stiffness")
-_POSITIVE = ("spring_modulus", "shear_modulus", "prestretch_long", "prestretch_circ", "precompression",
-             "film_thickness", "spring_free_length", "spring_outer_radius", "wire_diameter", "coils",
-             "breakdown_field", "spring_rate", "spring_bending_stiffness")
 
 
-def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ActuatorError(f"actuator.{key}: expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ActuatorError(f"actuator.{key}: must be finite, got {value!r}")
-    return v
+def _cross_checks(v: dict[str, Any]) -> list[str]:
+    out = []
+    if v["wire_diameter"] >= v["spring_outer_radius"]:
+        out.append("actuator.wire_diameter: must be smaller than spring_outer_radius "
+                   f"(got d = {v['wire_diameter']!r} m, r = {v['spring_outer_radius']!r} m)")
+    if v["coils"] * v["wire_diameter"] >= v["spring_free_length"]:
+        out.append("actuator.coils: the solid length coils × wire_diameter "
+                   f"({v['coils'] * v['wire_diameter']:.4g} m) must be below spring_free_length "
+                   f"({v['spring_free_length']:.4g} m)")
+    return out
+
+
+def _raise(lines: list[str]) -> None:
+    raise ActuatorError("\n".join(lines), lines)
 
 
 def check_input(a: "Actuator") -> "Actuator":
     """What an actuator *file* must also satisfy, beyond what the model can compute: a prestretch
     below 1 would be a compressed film, which buckles (the model's hard cases still explore it)."""
-    for name in ("prestretch_long", "prestretch_circ"):
-        if getattr(a, name) < 1.0:
-            raise ActuatorError(f"actuator.{name}: a prestretch must be >= 1 (below 1 the film is compressed and "
-                                f"buckles), got {getattr(a, name)!r}")
+    bad = [f"actuator.{name}: a prestretch must be >= 1 (below 1 the film is compressed and buckles), got "
+           f"{getattr(a, name)!r}" for name in ("prestretch_long", "prestretch_circ") if getattr(a, name) < 1.0]
+    if bad:
+        _raise(bad)
     return a
 
 
 def actuator_from_mapping(data: Mapping[str, Any]) -> Actuator:
-    """Build and validate an Actuator from a mapping (the TOML ``[actuator]`` table)."""
-    data = dict(data)
-    preset = data.pop("preset", None)
-    base: dict[str, Any] = {}
-    if preset is not None:
-        if preset not in PRESETS:
-            raise ActuatorError(f"actuator.preset: unknown preset {preset!r} (known: {', '.join(PRESETS)})")
-        base = asdict(PRESETS[preset])
-    known = {f.name for f in fields(Actuator)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ActuatorError(f"actuator.{unknown[0]}: unknown key (known keys: {', '.join(sorted(known))})")
-    merged = {**base, **data}
-    values: dict[str, Any] = {}
-    for name in known:
-        if name not in merged or merged[name] is None:
-            if name in _OPTIONAL:
-                values[name] = None
-                continue
-            raise ActuatorError(f"actuator.{name}: missing (give it, or set preset = \"table1\")")
-        values[name] = _number(name, merged[name])
-    for name in _POSITIVE:
-        if values[name] is not None and values[name] <= 0:
-            raise ActuatorError(f"actuator.{name}: must be > 0, got {values[name]!r}")
-    n_layers = values["active_layers"]
-    if n_layers != int(n_layers) or n_layers < 1:
-        raise ActuatorError(f"actuator.active_layers: must be a whole number >= 1, got {merged['active_layers']!r}")
-    values["active_layers"] = int(n_layers)
-    if not -1.0 < values["spring_poisson"] <= 0.5:
-        raise ActuatorError(f"actuator.spring_poisson: must be in (-1, 0.5], got {values['spring_poisson']!r}")
-    if values["relative_permittivity"] < 1.0:
-        raise ActuatorError(f"actuator.relative_permittivity: must be >= 1, got {values['relative_permittivity']!r}")
-    if values["stretch_limit"] <= 1.0:
-        raise ActuatorError(f"actuator.stretch_limit: must be > 1, got {values['stretch_limit']!r}")
-    if values["precompression"] > 1.0:
-        raise ActuatorError(f"actuator.precompression: a precompression ratio must be <= 1, got {values['precompression']!r}")
-    if values["wire_diameter"] >= values["spring_outer_radius"]:
-        raise ActuatorError("actuator.wire_diameter: must be smaller than spring_outer_radius "
-                            f"(got d = {values['wire_diameter']!r} m, r = {values['spring_outer_radius']!r} m)")
-    if values["coils"] * values["wire_diameter"] >= values["spring_free_length"]:
-        raise ActuatorError("actuator.coils: the solid length coils × wire_diameter "
-                            f"({values['coils'] * values['wire_diameter']:.4g} m) must be below spring_free_length "
-                            f"({values['spring_free_length']:.4g} m)")
+    """Build and validate an Actuator from a mapping (the TOML ``[actuator]`` table); every problem
+    is reported at once, one ``actuator.key: message`` line each."""
+    try:
+        t = ActuatorTable.model_validate(dict(data))
+    except ValidationError as exc:
+        lines = problem_lines(exc, ActuatorTable, "actuator")
+        _raise([ln.replace("is not one of 'table1'", "is an unknown preset (known: table1)") for ln in lines])
+    merged = {**(asdict(PRESETS[t.preset]) if t.preset else {}),
+              **t.model_dump(exclude={"preset"}, exclude_none=True)}
+    missing = [f"actuator.{f.name}: missing (give it, or set preset = \"table1\")"
+               for f in fields(Actuator) if merged.get(f.name) is None and f.name not in _OPTIONAL]
+    if missing:
+        _raise(missing)
+    values = {f.name: (float(merged[f.name]) if merged.get(f.name) is not None else None) for f in fields(Actuator)}
+    values["active_layers"] = int(merged["active_layers"])
+    bad = _cross_checks(values)
+    if bad:
+        _raise(bad)
     return Actuator(**values)
 
 
@@ -257,4 +265,10 @@ def actuator_from_toml(text: str, source: str = "<toml>") -> Actuator:
     table = doc.get("actuator")
     if not isinstance(table, dict):
         raise ActuatorError(f"{source}: no [actuator] table")
-    return check_input(actuator_from_mapping(table))
+    extra = sorted(set(doc) - {"actuator"})
+    try:
+        if extra:
+            _raise([f"[{k}]: unknown table (an actuator file holds [actuator] only)" for k in extra])
+        return check_input(actuator_from_mapping(table))
+    except ActuatorError as exc:  # name the file on every line
+        _raise([f"{source}: {ln}" for ln in exc.problems])

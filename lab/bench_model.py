@@ -12,18 +12,11 @@ from __future__ import annotations
 import os
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Name = Annotated[str, Field(min_length=1)]
+from analysis.inputs import Finite, Name, NonNegative, Positive, Table, message
 VoltRange = Annotated[list[Finite], Field(min_length=2, max_length=2)]  # [low, high] in V
 TREK_RATING = 10e3  # V: a Trek 10/40A is a 10 kV amplifier; no bench may claim more
-
-
-class Table(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
 class BenchHead(Table):
@@ -151,13 +144,11 @@ def problems(exc: ValidationError) -> list[str]:
             msg = f"{hint} (got {e.get('input')!r})" if e["type"] != "extra_forbidden" else hint
         elif e["type"] == "extra_forbidden":
             msg = "unknown key" + _known(loc)
-        elif e["type"] == "missing":
-            msg = "missing"
         elif e["type"] == "union_tag_invalid":
             where += ".kind"
             msg = f"{e.get('input', {}).get('kind')!r} is not one of {e['ctx']['expected_tags']}"
         else:
-            msg = f"{e['msg']} (got {e.get('input')!r})"
+            msg = message(e)
         out.append(f"{where}: {msg}")
     return out
 

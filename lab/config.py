@@ -134,7 +134,7 @@ def _actuator(act: dict, base_dir: Path | None, found: list[str]) -> Actuator | 
             return load_actuator(path if path.is_absolute() or base_dir is None else base_dir / path)
         return check_input(actuator_from_mapping(act))
     except ActuatorError as exc:
-        found.append(str(exc))
+        found.extend(exc.problems)
         return None
 
 

@@ -1,11 +1,13 @@
 """What a protocol says, as typed values (SI): the bending ramp, the sinusoidal drive, step and hold.
 
-Loading and validation live in protocols.load; compilation to a timed plan in protocols.plan.
+The file's typed model is protocols.files; loading and cross-key checks live in protocols.load; compilation to a timed plan in protocols.plan.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+from .files import Stop as StopCriteria  # [stop]: typed, validated, with its defaults in one place
 
 
 @dataclass(frozen=True)
@@ -14,18 +16,6 @@ class LaserMove:
 
     from_voltage: float
     distance: float
-
-
-@dataclass(frozen=True)
-class StopCriteria:
-    on_breakdown: bool = True  # the monitored voltage collapses with a current spike: end the run
-    current_trip: float = 35e-3  # A: stop when the current monitor exceeds this
-    laser_invalid_streak: int = 25  # stop after this many consecutive invalid/over-range readings
-    monitor_tolerance: float = 0.05  # fraction of the command (plus 50 V) the monitor may depart
-    settle_time: float = 0.02  # s after a level change before the monitor is compared
-    laser_link_streak: int = 10  # fail after this many consecutive readings lost on the link
-    min_valid_fraction: float = 0.5  # fail if fewer laser readings than this are valid (0: no minimum)
-    prompt_timeout: float = 600.0  # s an operator prompt may wait (at 0 V) before the run is aborted
 
 
 @dataclass(frozen=True)

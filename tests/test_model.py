@@ -202,8 +202,10 @@ def _table(**changes):
     ("spring_modulus", float("nan"), "finite"),
     ("breakdown_field", float("inf"), "finite"),
     ("active_layers", 2.5, "whole number"),
-    ("active_layers", 0, "whole number"),
-    ("spring_poisson", 0.7, "(-1, 0.5]"),
+    ("active_layers", 0, "must be >= 1"),
+    ("active_layers", True, "expected a number"),
+    ("spring_poisson", 0.7, "must be <= 0.5"),
+    ("spring_poisson", -1.0, "must be > -1"),
     ("relative_permittivity", 0.5, ">= 1"),
     ("stretch_limit", 1.0, "> 1"),
     ("precompression", 1.2, "<= 1"),
@@ -232,6 +234,16 @@ def test_missing_and_unknown_keys():
         actuator_from_toml("[actuator\nx=1")
     with pytest.raises(ActuatorError, match="no \\[actuator\\] table"):
         actuator_from_toml("x = 1")
+
+
+def test_every_actuator_problem_is_reported_at_once():
+    with pytest.raises(ActuatorError) as exc:
+        actuator_from_mapping({"preset": "table1", "shear_modulus": -1.0, "coils": "many", "layers": 3,
+                               "active_layers": 2.5})
+    lines = exc.value.problems
+    assert len(lines) == 4 and str(exc.value).count("\n") == 3
+    for key in ("shear_modulus", "coils", "layers", "active_layers"):
+        assert any(ln.startswith(f"actuator.{key}: ") for ln in lines), (key, lines)
 
 
 def test_table1_warnings_say_what_is_wrong():
