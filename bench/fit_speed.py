@@ -17,7 +17,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.fit import fit_angles, model_angles  # noqa: E402
-from tests.model_cases import CONSISTENT  # noqa: E402
+from tests.support.model_cases import CONSISTENT  # noqa: E402
 
 # the curve depends on μ/ε, k/μ and B0/μ only, and B0 barely matters here: (μ, k, ε) or (μ, k, B0) are
 # not separable from one curve (the fit says so); the third parameter is the circumferential prestretch

@@ -1,5 +1,5 @@
 """Bending angle from a laser reading: the exact inversion and the small-angle shortcut 2Lδ/x²
-against a brute-force ray cast of the bent actuator (tests/test_analysis.py::ray_cast), and their cost.
+against a brute-force ray cast of the bent actuator (tests/support/ray_cast.py), and their cost.
 
     python bench/geometry_error.py
 """
@@ -16,7 +16,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.geometry import angle_from_deflection, small_angle  # noqa: E402
-from tests.test_analysis import ray_cast  # noqa: E402
+from tests.support.ray_cast import ray_cast  # noqa: E402
 
 
 def main() -> None:

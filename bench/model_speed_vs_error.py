@@ -25,8 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from analysis.actuator import Actuator  # noqa: E402
 from analysis.curve import analyse  # noqa: E402
 from analysis.sweep import sweep  # noqa: E402
-from tests.model_cases import CONSISTENT  # noqa: E402
-from tests.reference_model import Reference  # noqa: E402
+from tests.support.model_cases import CONSISTENT  # noqa: E402
+from tests.support.reference_model import Reference  # noqa: E402
 
 
 def naive_fsolve(a: Actuator, volts: np.ndarray):

@@ -10,11 +10,11 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 @pytest.fixture
 def fake_nidaqmx(monkeypatch):
     """The real nidaqmx package with its Task and device listing replaced by the recording fake
-    (tests/fakes/nidaqmx_tasks.py); returns the fake device (its line level, log and tasks)."""
+    (tests/support/fakes/nidaqmx_tasks.py); returns the fake device (its line level, log and tasks)."""
     import nidaqmx
     import nidaqmx.system
 
-    from tests.fakes.nidaqmx_tasks import FakeDevice, FakeTask
+    from tests.support.fakes.nidaqmx_tasks import FakeDevice, FakeTask
 
     dev = FakeDevice()
     monkeypatch.setattr(nidaqmx, "Task", lambda: FakeTask(dev))

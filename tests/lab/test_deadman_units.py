@@ -27,7 +27,7 @@ from protocols.plan import compile_plan
 from lab.preflight import validate
 from tests.support.served import lab_command
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 SINE = """
 [protocol]
@@ -216,7 +216,7 @@ def test_the_daq_hardware_watchdog_is_armed_petted_and_expires_to_0_V(fake_nidaq
     import nidaqmx
 
     from drivers.daq_source import DaqSource, NidaqmxAo
-    from tests.fakes.nidaqmx_tasks import FakeWatchdogTask
+    from tests.support.fakes.nidaqmx_tasks import FakeWatchdogTask
 
     monkeypatch.setattr(nidaqmx.system, "WatchdogTask", lambda dev, timeout=10: FakeWatchdogTask(fake_nidaqmx, dev, timeout),
                         raising=False)

@@ -13,7 +13,7 @@ from analysis.electrical import capacitance
 from drivers.daq import NidaqmxBackend, nidaqmx_available
 from drivers.errors import InstrumentLost, SafetyError
 from drivers.trek import TrekAmplifier, TrekSpec
-from tests.model_cases import CONSISTENT
+from tests.support.model_cases import CONSISTENT
 
 
 def test_setpoints_map_to_source_volts_and_the_limit_holds():

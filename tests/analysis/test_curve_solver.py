@@ -14,9 +14,9 @@ from analysis.curve import analyse
 from analysis.curve_kernel import NODE_STRIDE, analyse_curve
 from analysis.kernel import first_root
 from analysis.model import Design, Equilibrium
-from tests.model_cases import CASES
-from tests.reference_model import Reference
-from tests.test_model import actuators
+from tests.support.model_cases import CASES
+from tests.support.reference_model import Reference
+from tests.support.model_cases import actuators
 
 AGREE = 1e-12  # two solvers of one equation to ~1 ulp each; near failure the root is worse
 # conditioned (1e-14 apart seen in 1350 random designs); one Newton step too few is up to 7e-8 off

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from analysis.curve import analyse
-from tests.model_cases import CASES
+from tests.support.model_cases import CASES
 
 
 def lab(*args: str) -> subprocess.CompletedProcess:

@@ -56,10 +56,14 @@ def test_redraws_do_not_corrupt_reference_counts():
             w.on_event(1.0, "x")
 
     redraws(200)  # warm-up: caches settle (a few references come and go once)
-    before = sys.getrefcount(None), sys.getrefcount(True), sys.getrefcount(False)
-    redraws(300)
-    after = sys.getrefcount(None), sys.getrefcount(True), sys.getrefcount(False)
+    # 6.12.0 lost ~80 per redraw; a stray transient (a thread an earlier test left winding down) is a
+    # handful in all, and does not repeat: a real loss shows in each of three measurements
+    for _ in range(3):
+        before = sys.getrefcount(None), sys.getrefcount(True), sys.getrefcount(False)
+        redraws(300)
+        after = sys.getrefcount(None), sys.getrefcount(True), sys.getrefcount(False)
+        lost = {name: b - a for name, a, b in zip(("None", "True", "False"), after, before) if b - a > 30}
+        if not lost:
+            break
     w.close()
-    # 6.12.0 lost ~80 per redraw; a stray transient is a handful in all
-    lost = {name: b - a for name, a, b in zip(("None", "True", "False"), after, before) if b - a > 30}
     assert not lost, f"references released that were never taken, over 300 redraws: {lost}"

@@ -15,27 +15,10 @@ import pytest
 
 from analysis.fit import FitError, fit_angles, level_means, model_angles
 from analysis.geometry import angle_from_deflection, angle_sigma, small_angle, spot_on_actuator
-from tests.model_cases import CONSISTENT
+from tests.support.model_cases import CONSISTENT
+from tests.support.ray_cast import ray_cast
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def ray_cast(theta: float, x: float, La: float, r: float, surface: str, n: int = 200_001) -> float | None:
-    """Brute force: sample the bent surface as a dense polyline, find where the vertical line at x
-    crosses it, and return the surface's displacement there (None if it never reaches x)."""
-    if theta == 0:
-        return 0.0
-    R = La / theta + r  # the inactive side keeps its length La
-    rho = R - r if surface == "inactive" else R + r
-    phi = np.linspace(0.0, theta, n)
-    px = rho * np.sin(phi)
-    py = -R + rho * np.cos(phi)
-    if px.max() < x:
-        return None
-    k = int(np.argmax(px >= x))  # the first crossing from the clamp
-    t = (x - px[k - 1]) / (px[k] - px[k - 1])
-    y = py[k - 1] + t * (py[k] - py[k - 1])
-    return (-r if surface == "inactive" else r) - y
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("surface", ["active", "inactive"])

@@ -63,7 +63,7 @@ spring_rate = 200.0
 def start(bench: Path, proto: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "lab.cli", "run", str(proto), "--bench", str(bench), "--out",
                              str(out), "--quiet", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, cwd=Path(__file__).resolve().parents[1])
+                            stdin=subprocess.DEVNULL, cwd=Path(__file__).resolve().parents[2])
 
 
 def wait_for_samples(out: Path, n: int, timeout: float = 30.0) -> Path:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from hypothesis import strategies as st
+
 from analysis.actuator import TABLE1, Actuator
 
 CONSISTENT = TABLE1.with_(shear_modulus=15e3, spring_rate=200.0)
@@ -9,7 +11,7 @@ CONSISTENT = TABLE1.with_(shear_modulus=15e3, spring_rate=200.0)
 
 def _tie(base: Actuator, mode: str, split: float) -> Actuator:
     """Breakdown field chosen so that EB is met where ``mode`` is (a tie), then moved by ``split``."""
-    from tests.reference_model import Reference
+    from tests.support.reference_model import Reference
 
     ref = Reference(base.with_(breakdown_field=1e12))
     lam = ref.modes()[mode]
@@ -53,3 +55,14 @@ CASES: dict[str, Actuator] = {
     "eb_stretch_tie": _tie(_STRETCH_BASE, "STRETCH", 1e-10),
     "high_permittivity": CONSISTENT.with_(relative_permittivity=12.0, breakdown_field=20e6),
 }
+
+
+# random valid actuators, for property-based tests
+actuators = st.builds(
+    lambda mu, k, l1p, l2p, ls, N, er, ec, d0: TABLE1.with_(
+        shear_modulus=mu, spring_rate=k, prestretch_long=l1p, prestretch_circ=l2p, precompression=ls,
+        active_layers=N, relative_permittivity=er, breakdown_field=ec, film_thickness=d0),
+    st.floats(5e3, 200e3), st.floats(1e-2, 1e4), st.floats(1.0, 5.0), st.floats(1.0, 5.0),
+    st.floats(0.4, 1.0), st.integers(1, 60), st.floats(2.0, 10.0), st.floats(10e6, 300e6),
+    st.floats(0.2e-3, 2e-3),
+)

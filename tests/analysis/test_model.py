@@ -14,8 +14,8 @@ from analysis.actuator import TABLE1, Actuator, ActuatorError, actuator_from_map
 from analysis.curve import analyse, equilibrium_states
 from analysis.model import MODES, Design, Equilibrium, emi_stretch
 from analysis.stability import curve_peak, free_equibiaxial_voltage
-from tests.model_cases import CASES
-from tests.reference_model import Reference
+from tests.support.model_cases import CASES, actuators
+from tests.support.reference_model import Reference
 
 TOL = 1e-10
 
@@ -118,14 +118,6 @@ def test_generic_emi_finder_on_free_equibiaxial_film():
 
 # ---------- property-based tests over random valid actuators ----------
 
-actuators = st.builds(
-    lambda mu, k, l1p, l2p, ls, N, er, ec, d0: TABLE1.with_(
-        shear_modulus=mu, spring_rate=k, prestretch_long=l1p, prestretch_circ=l2p, precompression=ls,
-        active_layers=N, relative_permittivity=er, breakdown_field=ec, film_thickness=d0),
-    st.floats(5e3, 200e3), st.floats(1e-2, 1e4), st.floats(1.0, 5.0), st.floats(1.0, 5.0),
-    st.floats(0.4, 1.0), st.integers(1, 60), st.floats(2.0, 10.0), st.floats(10e6, 300e6),
-    st.floats(0.2e-3, 2e-3),
-)
 prop = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 

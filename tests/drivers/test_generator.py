@@ -10,7 +10,7 @@ from drivers.function_generator import DIALECTS, FunctionGenerator, detect_diale
 from drivers.sim.faults import Faults
 from drivers.sim.generator_sim import GeneratorSimulator
 from drivers.visa import open_resource
-from tests.fakes.transports import ScriptedResource
+from tests.support.fakes.transports import ScriptedResource
 
 IDN = "Agilent Technologies,33522B,MY123,4.00"
 

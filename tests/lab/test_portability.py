@@ -14,7 +14,7 @@ from lab.config import BENCHES
 from lab.runfile import summarise
 from tests.support.served import HOLD, ServedRig, lab_command, protocol
 
-BLOCKER = Path(__file__).parent / "support" / "blocker"
+BLOCKER = Path(__file__).resolve().parents[1] / "support" / "blocker"
 
 
 def _lab(*args, block: str, cwd=None):

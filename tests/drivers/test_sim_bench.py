@@ -14,7 +14,7 @@ from drivers.serial_ports import open_port
 from drivers.sim.bench import SimSettings, SimulatedBench, SimulatedDaq
 from drivers.sim.faults import Faults
 from drivers.visa import open_resource
-from tests.model_cases import CONSISTENT
+from tests.support.model_cases import CONSISTENT
 
 
 @pytest.fixture

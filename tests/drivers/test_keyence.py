@@ -11,7 +11,7 @@ from drivers.keyence_lkg import COMMANDS, KeyenceLKG, ReadingState, parse_value
 from drivers.serial_ports import open_port
 from drivers.sim.faults import Faults
 from drivers.sim.keyence_sim import KeyenceSimulator, format_value
-from tests.fakes.transports import ScriptedSerial
+from tests.support.fakes.transports import ScriptedSerial
 
 
 @pytest.mark.parametrize("field,metres", [

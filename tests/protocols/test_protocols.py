@@ -15,7 +15,7 @@ from protocols.load import LIBRARY, ProtocolError, load_protocol, protocol_from_
 from protocols.plan import compile_plan
 from lab.preflight import validate
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 GOOD = """
 [protocol]
