@@ -10,11 +10,12 @@ that span tables.
 from __future__ import annotations
 
 import os
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Union
 
 from pydantic import Field, ValidationError
 
 from analysis.inputs import Finite, Name, NonNegative, Positive, Table, message
+from protocols.plan import ARB_MAX_POINTS
 VoltRange = Annotated[list[Finite], Field(min_length=2, max_length=2)]  # [low, high] in V
 TREK_RATING = 10e3  # V: a Trek 10/40A is a 10 kV amplifier; no bench may claim more
 
@@ -41,6 +42,16 @@ class GeneratorSource(Table):
     channel: Annotated[int, Field(ge=1, le=2)] = 1
     load: str = "INF"  # must be high impedance; checked with the protocol, by name
     visa_library: Name = "@py"  # pyvisa backend: "@py" (pyvisa-py), "@ivi" (NI-VISA, Keysight IO), or a path
+    arb_max_points: ClassVar[int | None] = ARB_MAX_POINTS  # one arbitrary waveform's memory
+
+    def problems(self, amp: "Amplifier", hardware: bool) -> list[str]:
+        """What the rest of the bench must give for this source."""
+        if hardware and self.address is None:
+            return ["source.address: the generator's VISA address is needed on a hardware bench"]
+        return []
+
+    def lock_keys(self) -> list[str]:
+        return [self.address] if self.address else []
 
 
 class DaqSource(Table):
@@ -49,6 +60,24 @@ class DaqSource(Table):
     channel: Annotated[str, Field(pattern=r"^ao\d+$")] = "ao0"
     range: VoltRange = [-10.0, 10.0]
     hardware_watchdog: Annotated[float, Field(ge=0.05, le=100.0)] | None = None  # s
+    arb_max_points: ClassVar[int | None] = None  # a DAQ streams: no waveform memory to fill
+
+    def problems(self, amp: "Amplifier", hardware: bool) -> list[str]:
+        out = []
+        need = amp.limit_voltage / amp.gain
+        lo, hi = (0.0, need) if amp.polarity > 0 else (-need, 0.0)
+        rng = [float(x) for x in self.range]
+        if not rng[0] < rng[1]:
+            out.append(f"source.range: [low, high] in V, low < high, got {rng}")
+        elif not (rng[0] <= lo and hi <= rng[1]):
+            out.append(f"source.range {rng} V does not hold the source range [{lo:g}, {hi:g}] V "
+                       "(amplifier.limit_voltage / gain)")
+        if hardware and self.device is None:
+            out.append("source.device: the NI-DAQmx device name (e.g. \"Dev1\") is needed on a hardware bench")
+        return out
+
+    def lock_keys(self) -> list[str]:
+        return [f"daq:{self.device}/{self.channel}"] if self.device else []
 
 
 class Laser(Table):
@@ -62,28 +91,50 @@ class Laser(Table):
     low_latency: bool = False
 
 
-class NoMonitors(Table):
+class Monitors(Table):
+    """Where the amplifier's voltage and current monitors are read (a union member per kind)."""
+
+    def problems(self, hardware: bool) -> list[str]:
+        rng = getattr(self, "range", None)
+        if rng is not None and not rng[0] < rng[1]:
+            return [f"monitors.range: [low, high] in V, low < high, got {[float(x) for x in rng]}"]
+        return []
+
+    def lock_keys(self) -> list[str]:
+        return []
+
+
+class NoMonitors(Monitors):
     kind: Literal["none"]
 
 
-class SimulatedMonitors(Table):
+class SimulatedMonitors(Monitors):
     kind: Literal["simulated"]
 
+    def problems(self, hardware: bool) -> list[str]:
+        return ["monitors.kind = \"simulated\" on a hardware bench"] if hardware else []
 
-class NidaqmxMonitors(Table):
+
+class NidaqmxMonitors(Monitors):
     kind: Literal["nidaqmx"]
     device: Name
     voltage_channel: Name = "ai0"
     current_channel: Name = "ai1"
     range: VoltRange = [-10.0, 10.0]
 
+    def lock_keys(self) -> list[str]:
+        return [f"daq:{self.device}/{self.voltage_channel}", f"daq:{self.device}/{self.current_channel}"]
 
-class ScpiMonitors(Table):
+
+class ScpiMonitors(Monitors):
     kind: Literal["scpi"]
     address: Name
     voltage_channel: Name = "101"
     current_channel: Name = "102"
     visa_library: Name = "@py"
+
+    def lock_keys(self) -> list[str]:
+        return [self.address]
 
 
 class Sim(Table):

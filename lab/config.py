@@ -41,6 +41,8 @@ class BenchConfig:
     faults: Faults = field(default_factory=Faults)
     text: str = ""
     path: str = ""
+    arb_max_points: int | None = ARB_MAX_POINTS  # the source's waveform memory (None: it streams)
+    instruments: tuple[str, ...] = ()  # what a hardware bench opens: each is locked for the run
 
     @property
     def limits(self) -> BenchLimits:
@@ -51,7 +53,7 @@ class BenchConfig:
             limit_voltage=self.limit_voltage, gain=a.gain, polarity=a.polarity, source_range=(lo, hi) if a.polarity > 0 else (-hi, lo),
             slew_rate=a.slew_rate, dc_current=a.dc_current, peak_current=a.peak_current, rms_current=a.rms_current,
             source_load=str(self.source.get("load", "INF")), arb_supported=True,
-            arb_max_points=None if self.source["kind"] == "daq" else ARB_MAX_POINTS,
+            arb_max_points=self.arb_max_points,
             laser_rate=(0.8 * baud / 150.0) if baud else None, laser_full_scale=self.laser.get("full_scale"),
             actuator=self.actuator, amplifier=self.amplifier)
 
@@ -82,30 +84,18 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     spec = TrekSpec(gain=a.gain, polarity=a.polarity, max_output=a.max_output, voltage_monitor=a.voltage_monitor,
                     current_monitor=a.current_monitor)
     src = m.source.model_dump()
-    if src["kind"] == "daq":
-        need = a.limit_voltage / a.gain
-        lo, hi = (0.0, need) if a.polarity > 0 else (-need, 0.0)
-        rng = src["range"] = [float(x) for x in src["range"]]
-        if not rng[0] < rng[1]:
-            found.append(f"source.range: [low, high] in V, low < high, got {rng}")
-        elif not (rng[0] <= lo and hi <= rng[1]):
-            found.append(f"source.range {rng} V does not hold the source range [{lo:g}, {hi:g}] V "
-                         "(amplifier.limit_voltage / gain)")
-        if hw and src["device"] is None:
-            found.append("source.device: the NI-DAQmx device name (e.g. \"Dev1\") is needed on a hardware bench")
-        src["load"] = "INF"  # no 50 Ω setting to get wrong: the line drives the amplifier's input directly
-    elif hw and src["address"] is None:
-        found.append("source.address: the generator's VISA address is needed on a hardware bench")
+    src["range"] = [float(x) for x in src["range"]] if "range" in src else None
+    if src["range"] is None:
+        del src["range"]
+    found += m.source.problems(a, hw)
     laser = m.laser.model_dump()
     if hw and laser["port"] is None:
         found.append("laser.port: the controller's serial port is needed on a hardware bench")
     monitors = m.monitors.model_dump()
     if "range" in monitors:
         monitors["range"] = [float(x) for x in monitors["range"]]
-        if not monitors["range"][0] < monitors["range"][1]:
-            found.append(f"monitors.range: [low, high] in V, low < high, got {monitors['range']}")
-    if monitors["kind"] == "simulated" and hw:
-        found.append("monitors.kind = \"simulated\" on a hardware bench")
+    found += m.monitors.problems(hw)
+    locks = tuple(k for k in [laser.get("port") or ""] + m.source.lock_keys() + m.monitors.lock_keys() if k)
     if hw and m.sim is not None:
         found.append("[sim]: simulated physics on a hardware bench (remove the table)")
     if hw and "clock" in doc.get("bench", {}) and m.bench.clock != "real":
@@ -121,7 +111,8 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
         raise BenchError(_report(source, found))
     return BenchConfig(name=m.bench.name, kind=m.bench.kind, clock=m.bench.clock if not hw else "real",
                        amplifier=spec, limit_voltage=a.limit_voltage, source=src, laser=laser,
-                       monitors=monitors, actuator=actuator, sim=sim, faults=faults, text=text, path=source)
+                       monitors=monitors, actuator=actuator, sim=sim, faults=faults, text=text, path=source,
+                       arb_max_points=m.source.arb_max_points, instruments=locks)
 
 
 def _actuator(act: dict, base_dir: Path | None, found: list[str]) -> Actuator | None:

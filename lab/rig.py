@@ -57,18 +57,6 @@ def sim_settings(cfg: BenchConfig, paced: bool):
                        **{k: v for k, v in cfg.sim.items() if k in SimSettings.__dataclass_fields__})
 
 
-def instrument_keys(cfg: BenchConfig) -> list[str]:
-    """What a hardware bench opens: each is locked for the run."""
-    src, mon = cfg.source, cfg.monitors
-    keys = [cfg.laser.get("port", "")]
-    keys.append(f"daq:{src.get('device')}/{src.get('channel')}" if src["kind"] == "daq" else src.get("address", ""))
-    if mon["kind"] == "scpi":
-        keys.append(mon["address"])
-    elif mon["kind"] == "nidaqmx":
-        keys += [f"daq:{mon['device']}/{mon['voltage_channel']}", f"daq:{mon['device']}/{mon['current_channel']}"]
-    return [k for k in keys if k]
-
-
 class Rig:
     def __init__(self, cfg: BenchConfig, operator: Operator | None = None, clock: Clock | None = None):
         self.cfg = cfg
@@ -94,7 +82,7 @@ class Rig:
         self.monitor_inputs: NidaqmxMonitors | ScpiMonitors | None = None
         try:
             if cfg.kind == "hardware":
-                self.lock = RigLock(instrument_keys(cfg))  # before anything is opened: one run per rig
+                self.lock = RigLock(list(cfg.instruments))  # before anything is opened: one run per rig
             mon = cfg.monitors
             if mon["kind"] == "nidaqmx":  # the amplifier's monitors on NI analog inputs (any bench)
                 self.monitor_inputs = NidaqmxMonitors(mon["device"], mon["voltage_channel"], mon["current_channel"],

@@ -10,10 +10,12 @@ safety meaning, which every kind keeps:
 - :meth:`Source.check` raises if the source reports an error or its link is gone (while playing).
 - :meth:`Source.safe_state` leaves 0 V at the amplifier's input from any state, never raises, and
   returns what it could not confirm.
-- :meth:`Source.watchdog_spec` tells the watchdog process how to do the same on its own.
+- :meth:`Source.watchdog_spec` tells the watchdog process how to do the same on its own, and
+  :meth:`Source.fresh_safe` is how it does it there (fresh connections: the dead run's died with it).
 
 Adding a kind: one class registered with :func:`source_kind`, and one member of the bench model's
-``source`` union (lab/bench_model.py).
+``source`` union (lab/bench_model.py), which says what the bench must give for it (``problems``)
+and what it locks (``lock_keys``).
 """
 
 from __future__ import annotations
@@ -70,6 +72,12 @@ class Source:
     def pet(self) -> None: ...
     def safe_state(self) -> list[str]: ...
     def watchdog_spec(self) -> dict: ...
+
+    @staticmethod
+    def fresh_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:  # pragma: no cover
+        """(test, safe) for the watchdog process: ``test`` opens and closes a fresh connection from
+        ``spec`` (:meth:`watchdog_spec`); ``safe`` applies the safe state on a fresh one."""
+        raise NotImplementedError
     def close(self) -> None: ...
 
 
@@ -138,6 +146,37 @@ class GeneratorSource(Source):
         return {"kind": "generator", "address": self.address, "channel": self.channel,
                 "visa_library": self.visa_library}
 
+    @staticmethod
+    def fresh_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:
+        """(test, safe) for a SCPI generator: everything imported and a resource manager open now."""
+        import pyvisa
+
+        from drivers.function_generator import FunctionGenerator
+        from drivers.visa import open_resource
+
+        rm = pyvisa.ResourceManager(spec.get("visa_library", "@py"))
+
+        def connect() -> FunctionGenerator:
+            return FunctionGenerator(open_resource(spec["address"], timeout_ms=1000, rm=rm), channel=int(spec["channel"]))
+
+        def test() -> None:
+            gen = connect()
+            gen.res.close()
+
+        def safe() -> list[str]:
+            gen = connect()
+            try:
+                failed = gen.safe_state()
+                if not failed and gen.query(f"{gen.dialect.outp(gen.channel)}?") not in ("0", "OFF"):
+                    failed = ["the output still reads on"]
+                return failed
+            finally:
+                try:
+                    gen.res.close()
+                except Exception:  # noqa: BLE001
+                    pass
+        return test, safe
+
     def close(self) -> None:
         self.gen.res.close()
 
@@ -183,6 +222,26 @@ class DaqLineSource(Source):
 
     def watchdog_spec(self) -> dict:
         return {"kind": "daq", "device": self.device, "channel": self.channel, "range": list(self.line.ao_range)}
+
+    @staticmethod
+    def fresh_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:
+        """(test, safe) for a DAQ AO line: the driver's own safe state on a fresh task (the dead run's
+        tasks died with it)."""
+        from drivers.daq import import_nidaqmx
+        from drivers.daq_source import NidaqmxAo
+
+        rng = tuple(spec.get("range", (-10.0, 10.0)))
+
+        def test() -> None:
+            import_nidaqmx(spec["device"])
+
+        def safe() -> list[str]:
+            ao = NidaqmxAo(spec["device"], spec["channel"], rng)
+            try:
+                return ao.safe_state()
+            finally:
+                ao.close()
+        return test, safe
 
     def close(self) -> None:
         self.line.close()

@@ -59,58 +59,6 @@ class Log:
             pass
 
 
-def _generator_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:
-    """(test, safe) for a SCPI generator: everything imported and a resource manager open now."""
-    import pyvisa
-
-    from drivers.function_generator import FunctionGenerator
-    from drivers.visa import open_resource
-
-    rm = pyvisa.ResourceManager(spec.get("visa_library", "@py"))
-
-    def connect() -> FunctionGenerator:
-        return FunctionGenerator(open_resource(spec["address"], timeout_ms=1000, rm=rm), channel=int(spec["channel"]))
-
-    def test() -> None:
-        gen = connect()
-        gen.res.close()
-
-    def safe() -> list[str]:
-        gen = connect()
-        try:
-            failed = gen.safe_state()
-            if not failed and gen.query(f"{gen.dialect.outp(gen.channel)}?") not in ("0", "OFF"):
-                failed = ["the output still reads on"]
-            return failed
-        finally:
-            try:
-                gen.res.close()
-            except Exception:  # noqa: BLE001
-                pass
-    return test, safe
-
-
-def _daq_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:
-    """(test, safe) for a DAQ AO line: the driver's own safe state on a fresh task (the dead run's
-    tasks died with it)."""
-    from drivers.daq import import_nidaqmx
-    from drivers.daq_source import NidaqmxAo
-
-    rng = tuple(spec.get("range", (-10.0, 10.0)))
-
-    def test() -> None:
-        import_nidaqmx(spec["device"])
-
-    def safe() -> list[str]:
-        ao = NidaqmxAo(spec["device"], spec["channel"], rng)
-        try:
-            return ao.safe_state()
-        finally:
-            ao.close()
-    return test, safe
-
-
-SOURCES = {"generator": _generator_safe, "daq": _daq_safe}
 
 
 def make_safe(safe: Callable[[], list[str]], log: Log, window: float, first_delay: float = 0.02) -> bool:
@@ -175,7 +123,9 @@ def main(argv: list[str]) -> int:
     log = Log(spec.get("log"))
     timeout, window, run_pid = float(spec["timeout"]), float(spec["window"]), int(spec["run_pid"])
     try:
-        test, safe = SOURCES[spec["source"]["kind"]](spec["source"])
+        from lab.sources import KINDS  # after start-up, inside the isolated interpreter
+
+        test, safe = KINDS[spec["source"]["kind"]].fresh_safe(spec["source"])
         test()
     except Exception as exc:  # noqa: BLE001 - the run refuses to arm, and says why
         log(f"not started: {type(exc).__name__}: {exc}")  # before saying so: the run ends us on hearing it

@@ -203,7 +203,7 @@ def test_watchdog_zeroes_the_daq_line_when_the_run_dies(fake_nidaqmx, monkeypatc
 def test_daq_bench_file_errors():
     base = DAQ_BENCH.read_text()
     cfg = bench_from_toml(base)
-    assert cfg.source == {"kind": "daq", "device": None, "channel": "ao0", "range": [-10.0, 10.0], "load": "INF",
+    assert cfg.source == {"kind": "daq", "device": None, "channel": "ao0", "range": [-10.0, 10.0],
                           "hardware_watchdog": None}
     for change, words in ((('channel = "ao0"', "channel = 1"), "analog output line"),
                           (("range = [-10.0, 10.0]", "range = [0.0, 5.0]"), "does not hold the source range"),
