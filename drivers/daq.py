@@ -17,12 +17,16 @@ from .errors import InstrumentError, InstrumentLost, SafetyError
 
 
 class DaqBackend(Protocol):
-    def configure(self, ao_channel: str, ai_channels: Sequence[str], rate: float, ao_range: tuple[float, float]) -> None: ...
+    def configure(self, ao_channel: str, ai_channels: Sequence[str], rate: float, ao_range: tuple[float, float],
+                  ai_range: tuple[float, float] = (-10.0, 10.0)) -> None: ...
     def write_ao(self, volts: np.ndarray) -> None: ...
     def start(self) -> None: ...
     def read_ai(self, n: int, timeout: float) -> np.ndarray: ...
     def stop(self) -> None: ...
     def safe_state(self) -> list[str]: ...
+    def close(self) -> None: ...
+    @property
+    def acquired(self) -> int: ...
     @property
     def identity(self) -> str: ...
 
@@ -61,6 +65,10 @@ def device_identity(nidaqmx, device: str) -> str:
         return f"NI {device}"
 
 
+OVERFLOW_CODES = (-200279, -200010)  # samples no longer available; FIFO overflow
+LOST_CODES = (-88705, -88709, -201003, -50405)  # device not present, removed, or cannot be accessed
+
+
 class NidaqmxBackend:
     """Clocked AO + AI on one NI device (hardware-timed, ends at 0 V by construction of the waveform)."""
 
@@ -71,23 +79,25 @@ class NidaqmxBackend:
         self._ao_channel = ""
         self._ai_n = 0
         self._rate = 0.0
+        self._ao_written = False
 
     @property
     def identity(self) -> str:
         return device_identity(self._nidaqmx, self.device)
 
-    def configure(self, ao_channel, ai_channels, rate, ao_range) -> None:
+    def configure(self, ao_channel, ai_channels, rate, ao_range, ai_range=(-10.0, 10.0)) -> None:
         from nidaqmx.constants import AcquisitionType
 
         nd = self._nidaqmx
         self.ai, self.ao = nd.Task(), nd.Task()
         for ch in ai_channels:
-            self.ai.ai_channels.add_ai_voltage_chan(f"{self.device}/{ch}")
+            self.ai.ai_channels.add_ai_voltage_chan(f"{self.device}/{ch}", min_val=ai_range[0], max_val=ai_range[1])
         self._ai_n = len(ai_channels)
         self._ao_channel = f"{self.device}/{ao_channel}"
         self.ao.ao_channels.add_ao_voltage_chan(self._ao_channel, min_val=ao_range[0], max_val=ao_range[1])
         self._rate = float(rate)
         self.ai.timing.cfg_samp_clk_timing(rate, sample_mode=AcquisitionType.CONTINUOUS)
+        self.ai.in_stream.input_buf_size = int(max(10.0 * rate, 10_000))  # 10 s of slack before an overflow
         self.ao.triggers.start_trigger.cfg_dig_edge_start_trig(f"/{self.device}/ai/StartTrigger")
 
     def write_ao(self, volts) -> None:
@@ -106,9 +116,11 @@ class NidaqmxBackend:
             raise SafetyError("DAQ: the AO waveform must be finite and end at 0 V")
         self.ao.timing.cfg_samp_clk_timing(self._rate, sample_mode=AcquisitionType.FINITE, samps_per_chan=v.size)
         self.ao.write(v, auto_start=False)
+        self._ao_written = True
 
     def start(self) -> None:
-        self.ao.start()
+        if self._ao_written:
+            self.ao.start()  # armed on ai/StartTrigger: it begins with the first AI sample clock
         self.ai.start()
 
     def read_ai(self, n, timeout) -> np.ndarray:
@@ -118,13 +130,34 @@ class NidaqmxBackend:
         try:
             AnalogMultiChannelReader(self.ai.in_stream).read_many_sample(buf, n, timeout=timeout)
         except self._nidaqmx.errors.DaqError as exc:
+            code = getattr(exc, "error_code", None)
+            if code in OVERFLOW_CODES:
+                raise InstrumentError(f"DAQ: the AI buffer overflowed: samples were lost before they were read "
+                                      f"(NI-DAQmx {code})") from exc
+            if code in LOST_CODES:
+                raise InstrumentLost(f"DAQ {self.device}: device gone ({exc})") from exc
             raise InstrumentError(f"DAQ read: {exc}") from exc
         return buf
+
+    @property
+    def acquired(self) -> int:
+        """Samples per channel the device has acquired since the AI task started (its own count)."""
+        return int(self.ai.in_stream.total_samp_per_chan_acquired) if self.ai is not None else 0
 
     def stop(self) -> None:
         for t in (self.ao, self.ai):
             if t is not None:
                 t.stop()
+        self._ao_written = False
+
+    def close(self) -> None:
+        for t in (self.ao, self.ai):
+            try:
+                if t is not None:
+                    t.close()
+            except Exception:  # noqa: BLE001
+                pass
+        self.ao = self.ai = None
 
     def safe_state(self) -> list[str]:
         failed = []

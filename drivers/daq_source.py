@@ -30,6 +30,7 @@ class AoBackend(Protocol):
     def play(self, volts: np.ndarray, rate: float) -> None: ...
     def safe_state(self) -> list[str]: ...
     def close(self) -> None: ...
+    def release(self) -> None: ...
 
 
 class DaqSource:
@@ -161,6 +162,11 @@ class NidaqmxAo:
         setattr(self, name, None)
         if t is not None:
             t.close()
+
+    def release(self) -> None:
+        """Close this line's tasks (it rests at its last value, 0 V after prepare) so that a clocked
+        AO + AI task pair (drivers.daq.NidaqmxBackend) can take the line."""
+        self._call("releasing the line", lambda: (self._close("_timed"), self._close("_static")))
 
     def _call(self, what: str, fn):
         try:

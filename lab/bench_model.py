@@ -137,6 +137,43 @@ class ScpiMonitors(Monitors):
         return [self.address]
 
 
+class DaqAcquisition(Table):
+    """``[acquisition] kind = "daq"``: the amplifier's monitors and the LK-G3000's analog output on
+    one hardware-clocked NI-DAQmx AI task (replaces ``[monitors]``). With a DAQ source the AO
+    waveform shares the AI sample clock and starts on the AI start trigger."""
+
+    kind: Literal["daq"]
+    device: Name | None = None  # NI-DAQmx device (needed on hardware; the source's device)
+    rate: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]  # S/s per channel
+    voltage_channel: Name = "ai0"
+    current_channel: Name = "ai1"
+    laser_channel: Name = "ai2"
+    range: VoltRange = [-10.0, 10.0]  # V, the AI range
+    laser_scale: Positive  # m per V of the controller's analog output (its analog-output setting)
+    laser_offset: Finite = 0.0  # m at 0 V
+    laser_valid: VoltRange = [-9.99, 9.99]  # V: at or beyond, the output is at a rail (over range or alarm)
+    block: Annotated[float, Field(ge=0.001, le=0.1, allow_inf_nan=False)] = 0.02  # s read at a time
+
+    def problems(self, monitors: str, source: str, hardware: bool) -> list[str]:
+        out = []
+        if monitors != "none":
+            out.append("[monitors]: give [acquisition] or [monitors], not both (the DAQ reads the monitors)")
+        if source != "daq":
+            out.append("acquisition.kind: a DAQ acquisition needs source.kind = \"daq\" (the AO shares its clock); "
+                       "a generator source with DAQ acquisition is not built yet")
+        if hardware and self.device is None:
+            out.append("acquisition.device: the NI-DAQmx device name is needed on a hardware bench")
+        for key in ("range", "laser_valid"):
+            r = getattr(self, key)
+            if not r[0] < r[1]:
+                out.append(f"acquisition.{key}: [low, high] in V, low < high, got {[float(x) for x in r]}")
+        return out
+
+    def lock_keys(self) -> list[str]:
+        return [f"daq:{self.device}/{ch}" for ch in (self.voltage_channel, self.current_channel, self.laser_channel)
+                if self.device]
+
+
 class Sim(Table):
     """The simulated physics ([sim]); its faults ([sim.faults]) are drivers.sim.faults.Faults."""
 
@@ -159,6 +196,7 @@ class Bench(Table):
     laser: Laser = Laser()
     monitors: Annotated[Union[NoMonitors, SimulatedMonitors, NidaqmxMonitors, ScpiMonitors],
                         Field(discriminator="kind")] = NoMonitors(kind="none")
+    acquisition: DaqAcquisition | None = None
     actuator: dict[str, Any]  # analysis.actuator validates it (its own keys, ranges, consistency)
     sim: Sim | None = None
 
@@ -205,7 +243,7 @@ def problems(exc: ValidationError) -> list[str]:
 
 
 def _known(loc: list[str]) -> str:
-    models = {"bench": BenchHead, "amplifier": Amplifier, "laser": Laser, "sim": Sim}
+    models = {"bench": BenchHead, "amplifier": Amplifier, "laser": Laser, "sim": Sim, "acquisition": DaqAcquisition}
     if len(loc) == 1:
         return f" (known tables: {', '.join(Bench.model_fields)})"
     m = models.get(loc[0])

@@ -13,7 +13,7 @@ from analysis.errors import InputError
 from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping, check_input, load_actuator
 from drivers.sim.faults import Faults
 from drivers.trek import TrekSpec
-from protocols.plan import ARB_MAX_POINTS
+from protocols.plan import ARB_MAX_POINTS, plan_samples, stretches
 from lab.preflight import BenchLimits
 
 from .bench_model import Bench, problems, with_default_kinds
@@ -43,6 +43,14 @@ class BenchConfig:
     path: str = ""
     arb_max_points: int | None = ARB_MAX_POINTS  # the source's waveform memory (None: it streams)
     instruments: tuple[str, ...] = ()  # what a hardware bench opens: each is locked for the run
+    acquisition: dict[str, Any] | None = None  # [acquisition]: hardware-clocked sampling (None: polled)
+
+    def samples(self, plan) -> int:
+        """How many samples a run of ``plan`` records on this bench (DAQ clock, or the plan's polls)."""
+        if self.acquisition is None:
+            return plan_samples(plan)
+        rate = self.acquisition["rate"]
+        return int(sum(max(1, round(s.duration * rate)) for s in plan) + len(stretches(plan)))
 
     @property
     def limits(self) -> BenchLimits:
@@ -55,6 +63,7 @@ class BenchConfig:
             source_load=str(self.source.get("load", "INF")), arb_supported=True,
             arb_max_points=self.arb_max_points,
             laser_rate=(0.8 * baud / 150.0) if baud else None, laser_full_scale=self.laser.get("full_scale"),
+            acquisition_rate=self.acquisition["rate"] if self.acquisition else None,
             actuator=self.actuator, amplifier=self.amplifier)
 
 
@@ -95,7 +104,14 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     if "range" in monitors:
         monitors["range"] = [float(x) for x in monitors["range"]]
     found += m.monitors.problems(hw)
-    locks = tuple(k for k in [laser.get("port") or ""] + m.source.lock_keys() + m.monitors.lock_keys() if k)
+    acq = None
+    if m.acquisition is not None:
+        found += m.acquisition.problems(m.monitors.kind, m.source.kind, hw)
+        acq = m.acquisition.model_dump()
+        for key in ("range", "laser_valid"):
+            acq[key] = [float(x) for x in acq[key]]
+    locks = tuple(k for k in [laser.get("port") or ""] + m.source.lock_keys() + m.monitors.lock_keys()
+                  + (m.acquisition.lock_keys() if m.acquisition else []) if k)
     if hw and m.sim is not None:
         found.append("[sim]: simulated physics on a hardware bench (remove the table)")
     if hw and "clock" in doc.get("bench", {}) and m.bench.clock != "real":
@@ -112,7 +128,7 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     return BenchConfig(name=m.bench.name, kind=m.bench.kind, clock=m.bench.clock if not hw else "real",
                        amplifier=spec, limit_voltage=a.limit_voltage, source=src, laser=laser,
                        monitors=monitors, actuator=actuator, sim=sim, faults=faults, text=text, path=source,
-                       arb_max_points=m.source.arb_max_points, instruments=locks)
+                       arb_max_points=m.source.arb_max_points, instruments=locks, acquisition=acq)
 
 
 def _actuator(act: dict, base_dir: Path | None, found: list[str]) -> Actuator | None:

@@ -28,6 +28,7 @@ from drivers.errors import InstrumentError, InstrumentLost, SafetyError
 from protocols.model import Protocol
 from protocols.plan import Segment
 
+from .acquisition import run_clocked
 from .guard import WatchdogLost
 from .interlocks import Interlock, InterlockMonitor
 from .operator import OperatorRefused
@@ -182,11 +183,33 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                         record()
                     raise
 
+    def ask_operator(seg: Segment) -> None:
+        """The operator moves the spot, with the output at 0 V; monitored where the bench can, timed out."""
+        asked = clock.now() - t0
+        note(f"operator: move the laser spot to {seg.laser_distance * 1e3:.4g} mm from the clamp")
+        rig.operator.ask(seg.laser_distance)
+        deadline = clock.now() + stop.prompt_timeout
+        while not rig.operator.answered():
+            if clock.now() >= deadline:
+                raise PromptTimeout(f"the operator did not confirm the laser move within "
+                                    f"{stop.prompt_timeout:g} s (stop.prompt_timeout)")
+            wait_until(min(clock.now() + INTERLOCK_PERIOD, deadline), PROMPT, lambda t: 0.0, asked)
+        note(f"laser at {seg.laser_distance * 1e3:.4g} mm")
+
+    def note_at(message: str, t: float | None) -> None:
+        t = clock.now() - t0 if t is None else t
+        recorder.event(t, message)
+        for s in subscribers:
+            s.on_event(t, message)
+
     stopped_on_laser = False
     try:
         rig.arm(confirmed=armed, log_path=recorder.path.with_name(recorder.path.name + ".watchdog.log"))
         note("armed" + (f" (watchdog pid {rig.guard.pid})" if rig.guard is not None else ""))
         t0 = clock.now()
+        if rig.acquisition is not None:  # every sample on the DAQ's clock, in blocks
+            run_clocked(plan, rig, recorder, monitor, note_at, sig, subscribers, t0, ask_operator)
+            plan = []
         t_seg = 0.0  # planned start of the segment, s from the run's start
         distance = math.nan
         for i, seg in enumerate(plan):
@@ -195,17 +218,8 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                 if i > 0:
                     rig.set_level(0.0)
                     note("output to 0 V for the operator")
-                asked = clock.now() - t0
-                note(f"operator: move the laser spot to {seg.laser_distance * 1e3:.4g} mm from the clamp")
-                rig.operator.ask(seg.laser_distance)
-                deadline = clock.now() + stop.prompt_timeout
-                while not rig.operator.answered():
-                    if clock.now() >= deadline:
-                        raise PromptTimeout(f"the operator did not confirm the laser move within "
-                                         f"{stop.prompt_timeout:g} s (stop.prompt_timeout)")
-                    wait_until(min(clock.now() + INTERLOCK_PERIOD, deadline), PROMPT, lambda t: 0.0, asked)
+                ask_operator(seg)
                 t_seg = max(t_seg, clock.now() - t0)  # the operator's time is not the segment's
-                note(f"laser at {seg.laser_distance * 1e3:.4g} mm")
             if seg.laser_distance is not None:
                 distance = seg.laser_distance
             note(f"segment {i}: {seg.label}")

@@ -20,7 +20,8 @@ from analysis.electrical import capacitance
 from drivers.trek import TrekAmplifier, TrekSpec
 from protocols.load import ProtocolError
 from protocols.model import Protocol
-from protocols.plan import ARB_MAX_POINTS, ARB_MIN_POINTS_PER_CYCLE, Segment, compile_plan
+from protocols.files import MAX_SAMPLES
+from protocols.plan import ARB_MAX_POINTS, ARB_MIN_POINTS_PER_CYCLE, Segment, compile_plan, plan_duration
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,7 @@ class BenchLimits:
     laser_full_scale: float | None  # m
     actuator: Actuator | None
     amplifier: TrekSpec  # the current policy: drivers.trek.TrekAmplifier.check_waveform
+    acquisition_rate: float | None = None  # S/s of a hardware-clocked acquisition (None: the laser is polled)
 
 
 def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tuple[list[Segment], list[str]]:
@@ -62,7 +64,15 @@ def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tupl
     rates = [getattr(p, "sample_rate", 0.0)]
     if p.kind == "bending_ramp" and p.mode == "staircase":
         rates = [p.samples_per_step / p.dwell]
-    if limits.laser_rate is not None and max(rates) > limits.laser_rate:
+    if limits.acquisition_rate is not None:  # every sample on the DAQ clock: the bench's rate must cover the plan's
+        if max(rates) > limits.acquisition_rate:
+            problems.append(f"sample rate: {max(rates):g} Hz exceeds the bench's acquisition.rate "
+                            f"{limits.acquisition_rate:g} S/s")
+        n_daq = plan_duration(segs) * limits.acquisition_rate
+        if n_daq > MAX_SAMPLES:
+            problems.append(f"{plan_duration(segs):.0f} s at the bench's acquisition.rate {limits.acquisition_rate:g} S/s "
+                            f"is {n_daq:.3g} samples, more than {MAX_SAMPLES}")
+    elif limits.laser_rate is not None and max(rates) > limits.laser_rate:
         problems.append(f"sample rate: {max(rates):g} Hz exceeds what the laser link sustains "
                         f"({limits.laser_rate:g} polls/s)")
     if p.kind == "sinusoid":

@@ -123,7 +123,9 @@ class Recorder:
             d.attrs["units"] = fld.units
             self.ev[fld.name] = d
         self.f.swmr_mode = True
-        self._buf: dict[str, list] = {f.name: [] for f in SAMPLES}
+        self._buf: dict[str, list] = {f.name: [] for f in SAMPLES}  # single samples, in order ...
+        self._chunks: dict[str, list[np.ndarray]] = {f.name: [] for f in SAMPLES}  # ... packed, and blocks
+        self._pending = 0
         self._ebuf: list[tuple[float, str]] = []
         self._last_flush = time.monotonic()
         self.count = 0
@@ -139,6 +141,29 @@ class Recorder:
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
 
+    def append_block(self, **block: np.ndarray) -> None:
+        """A block of samples (hardware-clocked acquisition): every SAMPLES field, arrays of one length."""
+        self._pack()
+        n = len(block["time"])
+        for k, lst in self._chunks.items():
+            a = np.asarray(block[k], dtype=self.ds[k].dtype)
+            if a.shape != (n,):
+                raise ValueError(f"recorder: block field {k} has shape {a.shape}, expected ({n},)")
+            lst.append(a)
+        self._pending += n
+        if n:
+            self.peak_command = max(self.peak_command, float(np.max(np.abs(block["voltage_command"]))))
+        if time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def _pack(self) -> None:
+        n = len(self._buf["time"])
+        if n:
+            for k, lst in self._buf.items():
+                self._chunks[k].append(np.asarray(lst, dtype=self.ds[k].dtype))
+                lst.clear()
+            self._pending += n
+
     def event(self, t: float, message: str) -> None:
         self._ebuf.append((t, message))
 
@@ -152,14 +177,17 @@ class Recorder:
             raise RecorderError(f"{self.path}: {self.broken}") from None
 
     def _flush(self) -> None:
-        n = len(self._buf["time"])
+        self._pack()
+        n = self._pending
         if n:
             for name, d in self.ds.items():
                 d.resize((self.count + n,))
-                d[self.count:] = np.asarray(self._buf[name], dtype=d.dtype)
-            for lst in self._buf.values():
+                parts = self._chunks[name]
+                d[self.count:] = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            for lst in self._chunks.values():
                 lst.clear()
             self.count += n
+            self._pending = 0
         if self._ebuf:
             m = self.ev["time"].shape[0]
             self.ev["time"].resize((m + len(self._ebuf),))

@@ -17,7 +17,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from drivers.clock import Clock, RealClock, VirtualClock
+from drivers.daq import NidaqmxBackend
 from drivers.daq_source import NidaqmxMonitors
 from drivers.errors import InstrumentError, InstrumentLost, SafetyError
 from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
@@ -27,6 +30,7 @@ from drivers.trek import TrekAmplifier
 from drivers.visa import open_resource
 from protocols.plan import Segment
 
+from .acquisition import ClockedAcquisition
 from .config import BenchConfig
 from .guard import Guard
 from .locks import RigLock
@@ -80,6 +84,7 @@ class Rig:
                 raise SafetyError("a hardware bench needs an operator to move the laser")
             self.operator = operator
         self.monitor_inputs: NidaqmxMonitors | ScpiMonitors | None = None
+        self.acquisition: ClockedAcquisition | None = None
         try:
             if cfg.kind == "hardware":
                 self.lock = RigLock(list(cfg.instruments))  # before anything is opened: one run per rig
@@ -91,12 +96,28 @@ class Rig:
                 self.monitor_inputs = ScpiMonitors(open_resource(mon["address"], mon.get("visa_library", "@py")),
                                                    mon["voltage_channel"], mon["current_channel"])
             self.source = open_source(cfg, self.sim)
+            self.acquisition = self._open_acquisition(cfg) if cfg.acquisition else None
             self.laser = KeyenceLKG(open_port(port, cfg.laser["baud"], parity=cfg.laser.get("parity", "none"),
                                               stopbits=cfg.laser.get("stopbits", 1)), unit=cfg.laser["unit"],
                                     low_latency=cfg.laser["low_latency"])
         except BaseException:
             self.close()
             raise
+
+    def _open_acquisition(self, cfg: BenchConfig) -> ClockedAcquisition:
+        """The clocked AO + AI tasks of ``[acquisition]`` (the DAQ source's device and line)."""
+        a, src = cfg.acquisition, cfg.source
+        if self.sim is not None:
+            from drivers.sim.daq_sim import SimulatedDaq
+
+            backend = SimulatedDaq(self.sim, {a["voltage_channel"]: "voltage_monitor",
+                                              a["current_channel"]: "current_monitor",
+                                              a["laser_channel"]: "laser_analog"},
+                                   laser_scale=a["laser_scale"], laser_offset=a["laser_offset"], ai_range=a["range"])
+        else:
+            backend = NidaqmxBackend(a["device"] or src["device"])
+        return ClockedAcquisition(backend, a, src["channel"], tuple(src["range"]),
+                                  self.amplifier.output_from_monitor, self.amplifier.current_from_monitor)
 
     @property
     def identities(self) -> dict[str, str]:
@@ -105,12 +126,14 @@ class Rig:
                              f"limit {self.cfg.limit_voltage:g} V (virtual instrument, no digital interface)",
                 "laser": "Keyence LK-G3000 series on " + ("simulator " + self.sim.laser.transport if self.sim
                                                           else self.cfg.laser["port"]),
-                "monitors": (self.monitor_inputs.identity if self.monitor_inputs is not None
+                "monitors": (self.acquisition.identity if self.acquisition is not None
+                             else self.monitor_inputs.identity if self.monitor_inputs is not None
                              else "simulated" if self.sim else "none")}
 
     @property
     def has_monitors(self) -> bool:
-        return self.monitor_inputs is not None or self.sim is not None
+        """Monitors readable on demand (between samples); on a clocked bench they are in the blocks."""
+        return self.acquisition is None and (self.monitor_inputs is not None or self.sim is not None)
 
     # ---- the dead-man's switch ----
     def heartbeat(self, grace: float = WAIT_GRACE) -> None:
@@ -149,6 +172,26 @@ class Rig:
             raise ValueError(seg.kind)
         self.source.play(seg, self.amplifier.source_volts)
 
+    # ---- hardware-clocked stretches (lab.acquisition) ----
+    def load_clocked(self, command: np.ndarray) -> None:
+        """Load one stretch's waveform (V at the output) on the DAQ's clocked AO task; refuses any
+        sample beyond the configured limit (the Trek virtual instrument converts and checks)."""
+        self._require_armed()
+        src = np.asarray(self.amplifier.source_volts(np.asarray(command, float)), float)
+        acq = self.acquisition
+        if not acq.configured:
+            self.source.release()  # the on-demand task gives the line to the clocked pair
+            acq.configure()
+        acq.backend.write_ao(src)
+
+    def start_clocked(self) -> None:
+        self._require_armed()
+        self.acquisition.backend.start()
+
+    def stop_clocked(self) -> None:
+        self.heartbeat(READ_GRACE)
+        self.acquisition.backend.stop()
+
     def check_source(self) -> None:
         """During a hardware-timed segment: the source's errors and link (raises on either)."""
         self._require_armed(READ_GRACE)
@@ -182,17 +225,19 @@ class Rig:
         """Amplifier commanded to 0 V and source output off, from any state; never raises."""
         if self.guard is not None:  # a slow safe state (a reconnect) must not look like a hung run
             self.guard.alive(SAFE_STATE_GRACE)
+        failed = self.acquisition.safe_state() if self.acquisition is not None else []  # its tasks first
         try:
-            failed = self.source.safe_state() if self.source is not None else ["no source was opened"]
+            failed += self.source.safe_state() if self.source is not None else ["no source was opened"]
         except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise
-            failed = [f"source safe state: {exc}"]
+            failed.append(f"source safe state: {exc}")
         if self.guard is not None and not failed:
             self.guard.release()  # if we failed it stays armed, and retries when we exit
             self.guard = None
         return failed
 
     def close(self) -> None:
-        for closer in (getattr(getattr(self, "laser", None), "port", None), self.source,
+        acq = getattr(self, "acquisition", None)
+        for closer in (getattr(getattr(self, "laser", None), "port", None), acq.backend if acq else None, self.source,
                        getattr(self, "monitor_inputs", None), self.sim):
             try:
                 if closer is not None:

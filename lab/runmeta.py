@@ -26,6 +26,8 @@ UNITS = {
     "amplifier.voltage_monitor": "V/V (output per monitor volt)", "amplifier.current_monitor": "A/V",
     "limit_voltage": "V", "source.range": "V", "source.hardware_watchdog": "s", "laser.unit": "m",
     "laser.full_scale": "m", "laser.baud": "bit/s", "monitors.range": "V", "sim.lag_time": "s",
+    "acquisition.rate": "S/s", "acquisition.range": "V", "acquisition.laser_scale": "m/V",
+    "acquisition.laser_offset": "m", "acquisition.laser_valid": "V", "acquisition.block": "s",
     "sim.leak_resistance": "ohm", "sim.laser_offset": "m", "sim.laser_noise": "m", "sim.monitor_noise": "V",
 }
 
@@ -45,7 +47,8 @@ def resolved_bench(cfg: BenchConfig) -> dict:
     act = {k: v for k, v in asdict(cfg.actuator).items() if v is not None}
     return {"name": cfg.name, "kind": cfg.kind, "clock": cfg.clock, "amplifier": asdict(cfg.amplifier),
             "limit_voltage": cfg.limit_voltage, "source": dict(cfg.source), "laser": dict(cfg.laser),
-            "monitors": dict(cfg.monitors), "sim": dict(cfg.sim) if cfg.kind == "simulated" else None,
+            "monitors": dict(cfg.monitors), "acquisition": dict(cfg.acquisition) if cfg.acquisition else None,
+            "sim": dict(cfg.sim) if cfg.kind == "simulated" else None,
             "faults": asdict(cfg.faults) if cfg.kind == "simulated" else None, "actuator": act, "units": UNITS}
 
 
@@ -53,7 +56,21 @@ def run_metadata(protocol, protocol_text: str, cfg: BenchConfig, identities: dic
     """The root attributes of a run file (the recorder adds its own: ids, times, the writer)."""
     return {"protocol": protocol_text, "protocol_name": protocol.name, "protocol_kind": protocol.kind,
             "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": json.dumps(identities),
-            "bench_resolved": json.dumps(resolved_bench(cfg)), "package_versions": json.dumps(package_versions())}
+            "bench_resolved": json.dumps(resolved_bench(cfg)), "package_versions": json.dumps(package_versions()),
+            "acquisition": json.dumps(acquisition_record(protocol, cfg))}
+
+
+def acquisition_record(protocol, cfg: BenchConfig) -> dict:
+    """How the samples were timed: on a DAQ's sample clock (the rate, the block), or polled in software."""
+    proto_rate = getattr(protocol, "sample_rate", 0.0) or (
+        protocol.samples_per_step / protocol.dwell if getattr(protocol, "mode", "") == "staircase" else None)
+    if cfg.acquisition:
+        a = cfg.acquisition
+        return {"clock": "daq", "rate": a["rate"], "protocol_rate": proto_rate, "block": a["block"],
+                "units": {"rate": "S/s", "protocol_rate": "S/s", "block": "s"},
+                "note": "every sample on the DAQ's sample clock; the AO waveform shares it (time = time_planned)"}
+    return {"clock": "software", "rate": None, "protocol_rate": proto_rate, "units": {"protocol_rate": "S/s"},
+            "note": "each sample polled in software (time: when taken; time_planned: when the plan wanted it)"}
 
 
 def segments_table(plan: list[Segment]) -> np.ndarray:

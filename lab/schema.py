@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SCHEMA_VERSION = "2.0"
+SCHEMA_VERSION = "2.1"
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,8 @@ ROOT_ATTRS: tuple[Field, ...] = (
     Field("bench_resolved", "", "str", "the bench as the run used it, JSON: every table's values (SI) with "
           "`units` (key -> unit) and the resolved `actuator`"),
     Field("package_versions", "", "str", "versions of the packages the run used, JSON"),
+    Field("acquisition", "", "str", "how the samples were timed, JSON: `clock` `daq` (every sample on the DAQ's "
+          "sample clock at `rate` S/s, read in blocks of `block` s) or `software` (polled); `protocol_rate`"),
     Field("flush_interval", "s", "f8", "samples reach the disk at least this often"),
     Field("writer_pid", "", "i8", "process id of the writer (inspect uses it to tell running from interrupted)"),
     Field("writer_host", "", "str", "host name of the writer"),

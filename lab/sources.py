@@ -73,6 +73,10 @@ class Source:
     def safe_state(self) -> list[str]: ...
     def watchdog_spec(self) -> dict: ...
 
+    def release(self) -> None:
+        """Give the output to a clocked acquisition that plays the waveforms (lab.acquisition)."""
+        raise NotImplementedError(f"a {self.kind} source cannot be played by a DAQ acquisition")
+
     @staticmethod
     def fresh_safe(spec: dict) -> tuple[Callable[[], None], Callable[[], list[str]]]:  # pragma: no cover
         """(test, safe) for the watchdog process: ``test`` opens and closes a fresh connection from
@@ -215,7 +219,10 @@ class DaqLineSource(Source):
         pass  # no error queue: a lost device raises on the next write
 
     def pet(self) -> None:
-        self.line.pet()  # the DAQ's own watchdog timer, where the bench arms one
+        self.line.pet()
+
+    def release(self) -> None:
+        self.line.backend.release()  # the DAQ's own watchdog timer, where the bench arms one
 
     def safe_state(self) -> list[str]:
         return self.line.safe_state()

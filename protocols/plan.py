@@ -141,3 +141,31 @@ def plan_duration(segments: list[Segment]) -> float:
 
 def plan_samples(segments: list[Segment]) -> int:
     return int(sum(s.sample_times.size for s in segments))
+
+
+def stretches(segments: list[Segment]) -> list[list[int]]:
+    """The plan cut where the operator moves the laser: each stretch is played as one waveform."""
+    out: list[list[int]] = []
+    for i, s in enumerate(segments):
+        if not out or s.move_laser:
+            out.append([])
+        out[-1].append(i)
+    return out
+
+
+def render_stretch(segments: list[Segment], rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One hardware-clocked waveform for consecutive segments at ``rate``: (command V at the
+    amplifier output, the segment index of each sample, each segment's first sample). Segment k
+    holds round(duration·rate) samples, so a hold is exact to half a sample period; one last
+    sample at 0 V ends it, so the line rests at 0 V when the waveform is done."""
+    cmds, idx, starts, n0 = [], [], [], 0
+    for i, s in enumerate(segments):
+        n = max(1, int(round(s.duration * rate)))
+        t = np.arange(n) / rate
+        cmds.append(np.full(n, s.level) if s.kind == "level" else s.command(t))
+        idx.append(np.full(n, i, dtype=np.int32))
+        starts.append(n0)
+        n0 += n
+    cmds.append(np.zeros(1))
+    idx.append(np.full(1, len(segments) - 1, dtype=np.int32))
+    return np.concatenate(cmds), np.concatenate(idx), np.asarray(starts, dtype=np.int64)

@@ -30,7 +30,6 @@ import numpy as np
 from analysis.actuator import Actuator
 from analysis.electrical import capacitance
 from drivers.clock import Clock, VirtualClock
-from drivers.errors import SafetyError
 from drivers.trek import TrekSpec
 
 from .faults import Faults
@@ -163,7 +162,7 @@ class SimulatedBench:
         """Integrate the rig up to time t (default: the clock's now)."""
         with self._lock:
             t = self.clock.now() if t is None else t
-            while self.t < t - 1e-12:
+            while self.t < t - 1e-9:  # sub-nanosecond remainders of clock arithmetic are not steps
                 static = self._source_static()
                 dt = (t - self.t) if static else min(self.MAX_STEP, t - self.t)
                 self._step(dt)
@@ -212,7 +211,7 @@ class SimulatedBench:
             i, v_new = 2.5 * spec.peak_current, 0.0
         else:
             self._over_dc_for = self._over_dc_for + dt if abs(i) > spec.dc_current else 0.0
-            if abs(i) > spec.peak_current or self._over_dc_for > 1e-3:
+            if abs(i) > spec.peak_current * (1 + 1e-6) or self._over_dc_for > 1e-3:  # at the limit is not over it
                 self.tripped = True  # the amplifier's overcurrent protection: output to 0 V
                 v_new = 0.0
         self.peak_current = max(self.peak_current, abs(i))
@@ -253,75 +252,3 @@ class SimulatedBench:
             return None, None
         v = self.s.laser_offset + d + self.rng.gauss(0, self.s.laser_noise)
         return v, v
-
-
-class SimulatedDaq:
-    """The DAQ backend on the simulated bench: AO drives the amplifier, AI samples its monitors."""
-
-    SIGNALS = ("voltage_monitor", "current_monitor", "laser_analog")
-
-    def __init__(self, bench: SimulatedBench, laser_volts_per_m: float = 250.0):
-        self.bench = bench
-        self.laser_scale = laser_volts_per_m  # the controller's analog out (±10 V over ±40 mm)
-        self.rate = 1000.0
-        self.ai: list[str] = []
-        self._wave: np.ndarray | None = None
-        self._t0: float | None = None
-        self._read = 0
-
-    @property
-    def identity(self) -> str:
-        return "Simulated DAQ (NI-DAQmx API seam)"
-
-    def configure(self, ao_channel, ai_channels, rate, ao_range) -> None:
-        for ch in ai_channels:
-            if ch not in self.SIGNALS:
-                raise ValueError(f"simulated DAQ: unknown AI signal {ch!r} (one of {', '.join(self.SIGNALS)})")
-        self.ai, self.rate, self.ao_range = list(ai_channels), float(rate), ao_range
-
-    def write_ao(self, volts) -> None:
-        v = np.asarray(volts, float)
-        if v.size and abs(v[-1]) > 1e-9:
-            raise SafetyError("DAQ: the AO waveform must end at 0 V")
-        if v.size and (v.min() < self.ao_range[0] - 1e-12 or v.max() > self.ao_range[1] + 1e-12):
-            raise SafetyError(f"DAQ: AO waveform outside {self.ao_range} V")
-        self._wave = v
-
-    def start(self) -> None:
-        self._t0 = self.bench.clock.now()
-        self._read = 0
-        if self._wave is not None:
-            self.bench.daq_play(self._t0, self.rate, self._wave)
-
-    def read_ai(self, n: int, timeout: float) -> np.ndarray:
-        """n samples per channel at the sample clock; blocks (advances the clock) until acquired."""
-        if self._t0 is None:
-            raise RuntimeError("DAQ: read before start")
-        t_end = self._t0 + (self._read + n) / self.rate
-        wait = t_end - self.bench.clock.now()
-        if wait > timeout:
-            from drivers.errors import InstrumentTimeout
-            raise InstrumentTimeout(f"DAQ: {n} samples need {wait:.3g} s > timeout {timeout:.3g} s")
-        self.bench.clock.sleep(max(wait, 0.0))
-        out = np.empty((len(self.ai), n))
-        b = self.bench
-        for k in range(n):
-            b.advance(self._t0 + (self._read + k + 1) / self.rate)
-            vm, im = (b.output / b.s.amplifier.voltage_monitor + b.rng.gauss(0, b.s.monitor_noise),
-                      b.current / b.s.amplifier.current_monitor + b.rng.gauss(0, b.s.monitor_noise))
-            d = b.displacement(self._t0 + (self._read + k + 1) / self.rate)
-            sig = {"voltage_monitor": vm, "current_monitor": im,
-                   "laser_analog": (math.nan if d is None else (b.s.laser_offset + d) * self.laser_scale)}
-            for j, ch in enumerate(self.ai):
-                out[j, k] = sig[ch]
-        self._read += n
-        return out
-
-    def stop(self) -> None:
-        self.bench.daq_stop()
-        self._t0 = None
-
-    def safe_state(self) -> list[str]:
-        self.bench.daq_stop()
-        self._wave = None
-        return []

@@ -1,15 +1,28 @@
-"""The DAQ analog output on the simulated bench, as the amplifier's source.
+"""The DAQ on the simulated bench: its AO line as the amplifier's source, and clocked AI.
 
-It drives the bench's amplifier input (``SimulatedBench.daq_level`` / ``daq_play``) through the
-same :class:`drivers.daq_source.DaqSource` rules as NI hardware. Fault ``daq_disconnect_at``: from
-then on every call fails and the line keeps its last value, the worst case of a lost device.
+:class:`SimulatedAo` drives the bench's amplifier input (``SimulatedBench.daq_level`` /
+``daq_play``) through the same :class:`drivers.daq_source.DaqSource` rules as NI hardware.
+:class:`SimulatedDaq` is the clocked AO + AI backend (drivers.daq.DaqBackend): the AO waveform
+starts with the AI sample clock, and every AI sample is the physics at its clock edge: the
+amplifier's monitors (with noise) and the LK-G3000's analog output (offset, scale, noise, clipped
+at the AI range, quantised to 16 bits over it, at the rail when the reading is invalid or over
+range). It runs on the bench's clock, virtual or real.
+
+Faults: ``daq_disconnect_at`` (from then on every call fails with InstrumentLost and the line keeps
+its last value, the worst case of a lost device); ``daq_overflow_at`` (the AI buffer overflows:
+the next read fails, as NI-DAQmx's error -200279 does).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..errors import InstrumentLost
+from ..errors import InstrumentError, InstrumentLost, InstrumentTimeout, SafetyError
+
+SIGNALS = ("voltage_monitor", "current_monitor", "laser_analog")
+AI_BITS = 16
 
 
 class SimulatedAo:
@@ -33,11 +46,132 @@ class SimulatedAo:
         self._alive("waveform")
         self.bench.daq_play(self.bench.clock.now(), rate, volts)
 
+    def release(self) -> None:
+        """Nothing holds a simulated line."""
+
     def safe_state(self) -> list[str]:
         try:
             self.level(0.0)
         except InstrumentLost as exc:
             return [str(exc)]
+        return []
+
+    def close(self) -> None:
+        pass
+
+
+class SimulatedDaq:
+    """The clocked AO + AI backend on the simulated bench (the NI-DAQmx API seam)."""
+
+    def __init__(self, bench, signals: dict[str, str] | None = None, laser_scale: float = 4e-3,
+                 laser_offset: float = 0.0, ai_range: tuple[float, float] = (-10.0, 10.0)):
+        """``signals``: AI channel name -> what it is wired to (one of SIGNALS; by default the names
+        are the signals); ``laser_scale``: m per V of the controller's analog output, ``laser_offset``
+        the displacement at 0 V (the controller's analog-output setting)."""
+        self.bench = bench
+        self.signals = dict(signals or {})
+        self.laser_scale, self.laser_offset = float(laser_scale), float(laser_offset)
+        self.ai_range = (float(ai_range[0]), float(ai_range[1]))
+        self.rate = 1000.0
+        self.ai: list[str] = []
+        self.ao_range = (-10.0, 10.0)
+        self._wave: np.ndarray | None = None
+        self._t0: float | None = None
+        self._read = 0
+        self.acquired = 0  # samples per channel acquired since the task started (NI's total count)
+        self.buffer_seconds = 10.0  # the AI buffer holds this much (drivers.daq sets NI's to 10 s too)
+
+    @property
+    def identity(self) -> str:
+        return "Simulated DAQ (NI-DAQmx API seam): AO + clocked AI"
+
+    def _alive(self, what: str) -> None:
+        f, now = self.bench.s.faults, self.bench.clock.now()
+        if f.daq_disconnect_at is not None and now >= f.daq_disconnect_at:
+            raise InstrumentLost(f"simulated DAQ: device gone ({what})")
+
+    def configure(self, ao_channel, ai_channels, rate, ao_range, ai_range=None) -> None:
+        self._alive("configure")
+        if ai_range is not None:
+            self.ai_range = (float(ai_range[0]), float(ai_range[1]))
+        sig = [self.signals.get(ch, ch) for ch in ai_channels]
+        for ch, name in zip(ai_channels, sig):
+            if name not in SIGNALS:
+                raise ValueError(f"simulated DAQ: AI channel {ch!r} is wired to nothing (signals: {', '.join(SIGNALS)})")
+        self.ai, self.rate, self.ao_range = sig, float(rate), (float(ao_range[0]), float(ao_range[1]))
+        self.acquired = 0
+
+    def write_ao(self, volts) -> None:
+        self._alive("write")
+        v = np.asarray(volts, float)
+        if v.ndim != 1 or v.size < 2 or not np.all(np.isfinite(v)):
+            raise SafetyError("DAQ: the AO waveform must be a finite 1-D array of at least 2 samples")
+        if abs(v[-1]) > 1e-9:
+            raise SafetyError("DAQ: the AO waveform must end at 0 V")
+        if v.min() < self.ao_range[0] - 1e-12 or v.max() > self.ao_range[1] + 1e-12:
+            raise SafetyError(f"DAQ: AO waveform outside {self.ao_range} V")
+        self._wave = v
+
+    def start(self) -> None:
+        self._alive("start")
+        self._t0 = self.bench.clock.now()
+        self._read = 0
+        self.acquired = 0  # NI counts from the task's start
+        if self._wave is not None:
+            self.bench.daq_play(self._t0, self.rate, self._wave)
+
+    def read_ai(self, n: int, timeout: float) -> np.ndarray:
+        """n samples per channel at the sample clock; blocks (the clock moves on) until acquired."""
+        if self._t0 is None:
+            raise InstrumentError("DAQ: read before start")
+        b, f = self.bench, self.bench.s.faults
+        t_end = self._t0 + (self._read + n) / self.rate
+        wait = t_end - b.clock.now()
+        if wait > timeout:
+            raise InstrumentTimeout(f"DAQ: {n} samples need {wait:.3g} s > timeout {timeout:.3g} s")
+        b.clock.sleep(max(wait, 0.0))
+        self._alive("read")
+        behind = b.clock.now() - (self._t0 + self._read / self.rate)
+        if (f.daq_overflow_at is not None and b.clock.now() >= f.daq_overflow_at) or behind > self.buffer_seconds:
+            raise InstrumentError("DAQ: the AI buffer overflowed: samples were lost before they were read "
+                                  "(NI-DAQmx -200279)")
+        times = self._t0 + (self._read + np.arange(n)) / self.rate  # converted at the clock edge that updates the AO
+        vout, cur, disp = np.empty(n), np.empty(n), np.empty(n)
+        for k, t in enumerate(times):
+            b.advance(t)
+            vout[k], cur[k] = b.output, b.current
+            d = b.displacement(t)
+            bad = d is None or f.active(f.laser_invalid, t) or f.active(f.laser_over_range, t)
+            disp[k] = math.nan if bad else d
+        spec, noise = b.s.amplifier, b.s.monitor_noise
+        sig = {"voltage_monitor": vout / spec.voltage_monitor + b.np_rng.normal(0.0, noise, n) if noise else
+               vout / spec.voltage_monitor,
+               "current_monitor": cur / spec.current_monitor + b.np_rng.normal(0.0, noise, n) if noise else
+               cur / spec.current_monitor}
+        reading = b.s.laser_offset + disp + (b.np_rng.normal(0.0, b.s.laser_noise, n) if b.s.laser_noise else 0.0)
+        laser_v = (reading - self.laser_offset) / self.laser_scale
+        sig["laser_analog"] = np.where(np.isnan(laser_v), self.ai_range[1], laser_v)  # the alarm sits at the rail
+        lo, hi = self.ai_range
+        lsb = (hi - lo) / 2 ** AI_BITS
+        out = np.empty((len(self.ai), n))
+        for j, name in enumerate(self.ai):
+            out[j] = np.clip(lo + np.round((sig[name] - lo) / lsb) * lsb, lo, hi)
+        self._read += n
+        self.acquired += n
+        return out
+
+    def stop(self) -> None:
+        self.bench.daq_stop()
+        self._t0 = None
+
+    def safe_state(self) -> list[str]:
+        """Tasks stopped and the line at 0 V (a lost device cannot be told: its line holds)."""
+        self._wave, self._t0 = None, None
+        try:
+            self._alive("safe state")
+        except InstrumentLost as exc:
+            return [str(exc)]
+        self.bench.daq_level(0.0)
         return []
 
     def close(self) -> None:

@@ -19,6 +19,7 @@ class Faults:
     visa_error_at: float | None = None  # the generator queues a SCPI error at this time
     generator_disconnect_at: float | None = None  # the generator drops its connection once at this time
     daq_disconnect_at: float | None = None  # the DAQ (as the source) is gone from this time; its line holds
+    daq_overflow_at: float | None = None  # the DAQ's AI buffer overflows at this time (the next read fails)
     breakdown_voltage: float | None = None  # V: breakdown here instead of near the model's failure
     overcurrent_at: float | None = None  # the amplifier trips on overcurrent at this time
 

@@ -13,7 +13,7 @@ from tqdm import tqdm
 from analysis.errors import InputError
 from drivers.errors import SafetyError
 from protocols.load import library_protocol, load_protocol
-from protocols.plan import plan_samples
+from protocols.plan import plan_duration
 from lab.preflight import validate
 
 from ..config import load_bench
@@ -43,11 +43,14 @@ def _resolve(spec: str) -> Path:
 
 
 class Progress:
-    def __init__(self, total: int, enabled: bool):
-        self.bar = tqdm(total=total, unit="sample", disable=not enabled, file=sys.stderr, dynamic_ncols=True)
+    """The run's progress in seconds of the plan (either acquisition path), with the command."""
+
+    def __init__(self, total: float, enabled: bool):
+        self.bar = tqdm(total=round(total, 1), unit="s", disable=not enabled, file=sys.stderr, dynamic_ncols=True,
+                        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
 
     def on_sample(self, s: dict) -> None:
-        self.bar.update(1)
+        self.bar.n = min(self.bar.total, round(s["time"], 1))
         self.bar.set_postfix_str(f"{s['voltage_command'] / 1e3:.3f} kV", refresh=False)
 
     def on_event(self, t: float, message: str) -> None:
@@ -72,9 +75,9 @@ def _confirm_arm(cfg, args) -> bool:
     return True
 
 
-def _check_space(out: Path, plan) -> None:
+def _check_space(out: Path, plan, n_samples: int) -> None:
     """Refuse before arming when the output folder cannot hold the run's file."""
-    need = planned_bytes(plan_samples(plan), 4 * len(plan) + 16)
+    need = planned_bytes(n_samples, 4 * len(plan) + 16)
     out.mkdir(parents=True, exist_ok=True)
     free = shutil.disk_usage(out).free
     if free < need:
@@ -103,18 +106,18 @@ def main(args: argparse.Namespace) -> int:
     protocol, ptext = load_protocol(ppath)
     cfg = load_bench(args.bench)
     plan, warnings = validate(protocol, cfg.limits, str(ppath))
-    if cfg.kind == "hardware" and cfg.monitors.get("kind", "none") == "none":
+    if cfg.kind == "hardware" and cfg.acquisition is None and cfg.monitors.get("kind", "none") == "none":
         warnings.append("this bench has no amplifier monitors: breakdown and current trips cannot be detected, "
                         "so the run goes on to the protocol's end (the amplifier's own protection still acts)")
     for w in warnings:
         print(f"note: {w}", file=sys.stderr)
     armed = _confirm_arm(cfg, args)
-    _check_space(Path(args.out), plan)
+    _check_space(Path(args.out), plan, cfg.samples(plan))
     path = new_run_path(args.out, protocol.name)
     rig = Rig(cfg, operator=None if cfg.kind == "simulated" else ConsoleOperator())
     try:
         recorder = Recorder(path, run_metadata(protocol, ptext, cfg, rig.identities), clock_kind=cfg.clock, plan=plan)
-        prog = Progress(plan_samples(plan), enabled=not args.quiet)
+        prog = Progress(plan_duration(plan), enabled=not args.quiet)
         subs: tuple = (prog,)
         live = None
         if live_cls is not None:

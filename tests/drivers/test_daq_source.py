@@ -37,7 +37,10 @@ def shipped(name: str) -> str:
 
 
 def daq_bench(**faults):
-    return dataclasses.replace(load_bench(DAQ_BENCH), faults=Faults(**faults))
+    """The DAQ-source bench with the laser polled over its serial link and the monitors on demand
+    (the software-timed path; tests/lab/test_clocked.py runs the shipped bench's DAQ clock)."""
+    return dataclasses.replace(load_bench(DAQ_BENCH), faults=Faults(**faults), acquisition=None,
+                               monitors={"kind": "simulated"})
 
 
 def line_level(rig: Rig) -> float:

@@ -11,7 +11,8 @@ from drivers.errors import SafetyError
 from drivers.function_generator import FunctionGenerator
 from drivers.keyence_lkg import KeyenceLKG, ReadingState
 from drivers.serial_ports import open_port
-from drivers.sim.bench import SimSettings, SimulatedBench, SimulatedDaq
+from drivers.sim.bench import SimSettings, SimulatedBench
+from drivers.sim.daq_sim import SimulatedDaq
 from drivers.sim.faults import Faults
 from drivers.visa import open_resource
 from tests.support.model_cases import CONSISTENT
@@ -131,7 +132,9 @@ def test_simulated_daq_plays_ao_and_samples_monitors():
         data = daq.read_ai(1501, timeout=10.0)
         assert data.shape == (2, 1501)
         assert data[0, 1400] * 1e3 == pytest.approx(3000, abs=2)
-        assert data[0, -1] == pytest.approx(0.0, abs=1e-3)  # the waveform ended at 0 V
+        assert data[0, -1] * 1e3 == pytest.approx(3000, abs=2)  # converted at the edge that sets the last value
+        after = daq.read_ai(10, timeout=1.0)
+        assert after[0, -1] == pytest.approx(0.0, abs=1e-3)  # the waveform ended at 0 V, and rests there
         daq.safe_state()
         clock.sleep(0.1)
         bench.advance()

@@ -11,7 +11,7 @@ from nidaqmx.constants import AcquisitionType
 
 from analysis.electrical import capacitance
 from drivers.daq import NidaqmxBackend, nidaqmx_available
-from drivers.errors import InstrumentLost, SafetyError
+from drivers.errors import InstrumentError, InstrumentLost, SafetyError
 from drivers.trek import TrekAmplifier, TrekSpec
 from tests.support.model_cases import CONSISTENT
 
@@ -90,6 +90,30 @@ def test_nidaqmx_safe_state_closes_the_tasks_and_writes_0_v_on_demand(fake_nidaq
     assert daq.safe_state() == []
     assert dev.level == 0.0
     assert all(t.closed for t in dev.tasks)
+
+
+@pytest.mark.parametrize("code,error,words", [(-200279, InstrumentError, "buffer overflowed"),
+                                               (-201003, InstrumentLost, "device gone"),
+                                               (-200284, InstrumentError, "DAQ read")])
+def test_nidaqmx_read_errors_say_what_happened(fake_nidaqmx, monkeypatch, code, error, words):
+    """A buffer overflow (-200279: samples no longer available) and a vanished device are named; the
+    AI task gets 10 s of buffer and the bench's range; reads go into a preallocated array."""
+    import nidaqmx.stream_readers
+    from nidaqmx.errors import DaqError
+
+    class Reader:
+        def __init__(self, stream):
+            pass
+
+        def read_many_sample(self, buf, n, timeout):
+            raise DaqError("fake", code)
+    monkeypatch.setattr(nidaqmx.stream_readers, "AnalogMultiChannelReader", Reader)
+    daq = NidaqmxBackend("Dev1")
+    daq.configure("ao0", ["ai0", "ai1", "ai2"], 2000.0, (-10.0, 10.0), (-5.0, 5.0))
+    assert daq.ai.in_stream.input_buf_size == 20_000
+    assert ("ai_chan", "Dev1/ai2", {"min_val": -5.0, "max_val": 5.0}) in fake_nidaqmx.log
+    with pytest.raises(error, match=words):
+        daq.read_ai(10, timeout=1.0)
 
 
 def test_without_the_nidaqmx_package(monkeypatch):

@@ -1,0 +1,182 @@
+"""Hardware-clocked acquisition: what the host can sustain, side by side in one run.
+
+1. The recorder's block appends (lab.recorder.Recorder.append_block, flushed every 0.5 s) against
+   one bulk h5py write of the same samples: the recorder must never limit the DAQ (target >= 50 %).
+2. The clocked engine (lab.acquisition.run_clocked: conversion, interlocks on every sample, the
+   recorder) on an instant DAQ: its ceiling in samples per second.
+3. The simulated DAQ bench on the real clock (physics at every sample clock edge, then the engine)
+   at each rate asked for: samples the device acquired against samples in the file, the lag of the
+   reads behind the device's clock, and whether the device's buffer overflowed.
+4. Hold duration error, planned against recorded, on the DAQ clock (virtual clock: exact by design).
+
+    python bench/daq_acquisition.py [--rates 1000,10000] [--seconds 20] [--samples 2000000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from lab.config import BENCHES, load_bench  # noqa: E402
+from lab.engine import run  # noqa: E402
+from lab.preflight import validate  # noqa: E402
+from lab.recorder import Recorder  # noqa: E402
+from lab.rig import Rig  # noqa: E402
+from lab.schema import SAMPLES  # noqa: E402
+from protocols.load import protocol_from_toml  # noqa: E402
+
+HOLD = """
+[protocol]
+kind = "step_hold"
+name = "sustained"
+[hold]
+voltages = [2000.0]
+hold = {hold}
+rest = 0.5
+sample_rate = 20.0
+"""
+
+
+def block_rate(d: Path, n: int, block: int = 10_000) -> float:
+    rec = Recorder(d / "blocks.h5", {}, "virtual", flush_interval=0.5)
+    blk = {f.name: np.zeros(block, dtype=f.dtype) for f in SAMPLES}
+    t = time.perf_counter()
+    for k in range(n // block):
+        blk["time"] = (np.arange(block) + k * block) * 1e-4
+        rec.append_block(**blk)
+    rec.close("completed", "bench")
+    return n / (time.perf_counter() - t)
+
+
+def bulk_rate(d: Path, n: int) -> float:
+    t = time.perf_counter()
+    with h5py.File(d / "bulk.h5", "w") as f:
+        g = f.create_group("samples")
+        for fld in SAMPLES:
+            g.create_dataset(fld.name, data=np.zeros(n, dtype=fld.dtype))
+    return n / (time.perf_counter() - t)
+
+
+class InstantDaq:
+    """A DAQ whose blocks are ready the moment they are asked for (the engine's own ceiling)."""
+
+    identity = "instant"
+    acquired = 0
+
+    def __init__(self, real):
+        self.real = real  # the simulated DAQ, for its AO checks and safe state
+
+    def configure(self, *a, **k):
+        self.real.configure(*a, **k)
+
+    def write_ao(self, v):
+        self.real.write_ao(v)
+        self._cmd = v
+
+    def start(self):
+        self.acquired, self._k = 0, 0
+
+    def read_ai(self, n, timeout):
+        v = self._cmd[self._k:self._k + n]  # the monitor follows the command (gain = monitor scale)
+        self._k += n
+        self.acquired += n
+        return np.vstack([v, np.full(n, 1e-4), np.full(n, 1.0)])
+
+    def stop(self):
+        pass
+
+    def safe_state(self):
+        return self.real.safe_state()
+
+    def close(self):
+        pass
+
+
+def engine_ceiling(d: Path, seconds: float, rate: float) -> float:
+    cfg = load_bench(BENCHES / "simulated_daq.toml")
+    cfg = dataclasses.replace(cfg, acquisition={**cfg.acquisition, "rate": rate})
+    proto = protocol_from_toml(HOLD.format(hold=seconds))
+    plan, _ = validate(proto, cfg.limits)
+    rig = Rig(cfg)
+    rig.acquisition.backend = InstantDaq(rig.acquisition.backend)
+    rec = Recorder(d / "engine.h5", {}, "virtual")
+    t = time.perf_counter()
+    try:
+        res = run(proto, plan, rig, rec, armed=True)
+    finally:
+        rig.close()
+    assert res.status == "completed", res.reason
+    return res.samples / (time.perf_counter() - t)
+
+
+def sustained(d: Path, rate: float, seconds: float) -> dict:
+    """The simulated DAQ bench on the real clock at ``rate``."""
+    cfg = load_bench(BENCHES / "simulated_daq.toml")
+    cfg = dataclasses.replace(cfg, clock="real", acquisition={**cfg.acquisition, "rate": rate})
+    proto = protocol_from_toml(HOLD.format(hold=seconds))
+    plan, _ = validate(proto, cfg.limits)
+    rig = Rig(cfg)
+    daq = rig.acquisition.backend
+    lags, counts = [], []
+    real_read = daq.read_ai
+
+    def timed(n, timeout):
+        out = real_read(n, timeout)
+        lags.append(rig.clock.now() - (daq._t0 + daq._read / daq.rate))  # how far the reads trail the device
+        return out
+    daq.read_ai = timed
+    real_stop = daq.stop
+
+    def stop():
+        counts.append(daq.acquired)
+        real_stop()
+    daq.stop = stop
+    rec = Recorder(d / f"sustained_{rate:g}.h5", {}, "real")
+    t = time.monotonic()
+    try:
+        res = run(proto, plan, rig, rec, armed=True)
+    finally:
+        rig.close()
+    with h5py.File(d / f"sustained_{rate:g}.h5", "r") as f:
+        in_file = f["samples/time"].size
+        held = int(np.count_nonzero(f["samples/voltage_command"][:] == 2000.0))
+    return dict(rate=rate, status=res.status, reason=res.reason, wall=time.monotonic() - t, acquired=sum(counts),
+                in_file=in_file, lag_max=max(lags) if lags else float("nan"),
+                hold_error=held / rate - seconds)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rates", default="1000,10000", help="S/s per channel for the real-clock runs")
+    ap.add_argument("--seconds", type=float, default=20.0, help="hold length of each real-clock run")
+    ap.add_argument("--samples", type=int, default=2_000_000)
+    args = ap.parse_args()
+    print(f"machine: {platform.node()} {platform.machine()} {platform.processor() or ''} python "
+          f"{platform.python_version()}, h5py {h5py.__version__}")
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        bulk, blocks = bulk_rate(d, args.samples), block_rate(d, args.samples)
+        print(f"recorder, blocks of 10k: {blocks / 1e6:.2f} M samples/s; one bulk h5py write: {bulk / 1e6:.2f} M/s "
+              f"({blocks / bulk:.0%} of bulk); 3 channels at 10 kS/s need 0.01 M/s")
+        print(f"clocked engine ceiling (instant DAQ, interlocks on every sample, recorder): "
+              f"{engine_ceiling(d, 20.0, 10_000.0) / 1e3:.0f} k samples/s")
+        for rate in (float(r) for r in args.rates.split(",")):
+            r = sustained(d, rate, args.seconds)
+            print(f"real clock {r['rate']:g} S/s x 3 channels, {args.seconds:g} s hold: {r['status']} "
+                  f"({r['reason']}); wall {r['wall']:.1f} s; acquired {r['acquired']}, in the file {r['in_file']} "
+                  f"(lost {r['acquired'] - r['in_file']}); reads trail the device by at most {r['lag_max'] * 1e3:.1f} ms; "
+                  f"hold error {r['hold_error'] * 1e3:+.3f} ms")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,265 @@
+"""Hardware-clocked acquisition (lab/acquisition.py) on the simulated DAQ: holds exact to the
+sample clock, the crawler at >= 100 samples a cycle, and every exit path at 0 V on the simulator's
+own state, with the reason in the file."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+
+import h5py
+import numpy as np
+import pytest
+
+from analysis.crawler import crawl_speeds
+from drivers.errors import InstrumentError
+from drivers.sim.faults import Faults
+from lab.config import BENCHES, BenchError, bench_from_toml, load_bench
+from lab.preflight import validate
+from lab.runfile import read_samples, summarise
+from protocols.load import ProtocolError, library_protocol, protocol_from_toml
+from protocols.plan import compile_plan
+from tests.support import runs
+from tests.support.runs import HOLD, RAMP, At
+from tests.support.served import lab_command
+
+DAQ_BENCH = BENCHES / "simulated_daq.toml"
+CRAWLER_DAQ = BENCHES / "crawler_daq.toml"
+
+
+def clocked(path=DAQ_BENCH, **faults):
+    return dataclasses.replace(load_bench(path), faults=Faults(**faults))
+
+
+def execute(tmp_path, text=HOLD, cfg=None, **kw):
+    return runs.execute(tmp_path, text, cfg=cfg or clocked(), **kw)
+
+
+def shipped(name: str) -> str:
+    return library_protocol(name).read_text()
+
+
+# ---------- timing: the DAQ's clock, not the host's ----------
+
+def test_holds_last_exactly_their_samples_on_the_daq_clock(tmp_path):
+    cfg = clocked()
+    res, path = execute(tmp_path, shipped("gripper_holds"), cfg=cfg)
+    assert res.status == "completed"
+    rate = cfg.acquisition["rate"]
+    with h5py.File(path, "r") as f:
+        s = read_samples(f)
+    t, cmd = s["time"], s["voltage_command"]
+    assert np.array_equal(t, s["time_planned"])  # one clock: achieved is planned
+    assert np.allclose(np.diff(t), 1.0 / rate, rtol=0, atol=1e-9)  # a constant interval, no gaps
+    proto = protocol_from_toml(shipped("gripper_holds"))
+    for v in proto.voltages:
+        held = np.count_nonzero(cmd == v)
+        assert held == round(proto.hold * rate)  # the hold's duration to one sample period
+        k = np.nonzero(cmd == v)[0]
+        assert np.all(np.diff(k) == 1)  # one unbroken stretch
+    plan, _ = validate(proto, cfg.limits)
+    assert res.samples == cfg.samples(plan) == t.size
+
+
+def test_the_file_says_it_was_acquired_on_the_daq_clock(tmp_path):
+    out = tmp_path / "runs"
+    r = subprocess.run([*lab_command(), "run", "gripper_holds", "--bench", str(DAQ_BENCH), "--out", str(out),
+                        "--quiet"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    (path,) = out.glob("*.h5")
+    with h5py.File(path, "r") as f:
+        acq = json.loads(f.attrs["acquisition"])
+        bench = json.loads(f.attrs["bench_resolved"])
+    assert acq["clock"] == "daq" and acq["rate"] == 1000.0 and acq["protocol_rate"] == 20.0
+    assert bench["acquisition"]["laser_scale"] == 4e-3 and bench["units"]["acquisition.laser_scale"] == "m/V"
+
+
+def test_crawler_is_sampled_at_least_100_times_a_cycle(tmp_path):
+    cfg = clocked(CRAWLER_DAQ)
+    res, path = execute(tmp_path, shipped("crawler_0_6kV"), cfg=cfg)
+    assert res.status == "completed", res.reason
+    with h5py.File(path, "r") as f:
+        s = read_samples(f)
+    plan = compile_plan(protocol_from_toml(shipped("crawler_0_6kV")))
+    sines = {i: seg.freq for i, seg in enumerate(plan) if seg.kind == "sine"}
+    for i, f_hz in sines.items():
+        n = np.count_nonzero(s["segment"] == i)
+        assert n / (plan[i].duration * f_hz) >= 100  # samples per drive cycle
+    speeds = crawl_speeds(s["time"], s["displacement"], s["segment"], sines)
+    assert len(speeds) == 3 and all(sp.speed > 0 for sp in speeds)
+
+
+def test_staircase_with_a_laser_move_is_two_waveforms_and_the_prompt_is_at_0_v(tmp_path):
+    seen = []
+
+    def patch(rig):
+        move = rig.sim.move_laser
+
+        def hand(distance):
+            seen.append(rig.sim.source_voltage(rig.sim.clock.now()))
+            move(distance)
+        rig.operator.fn = hand
+    res, path = execute(tmp_path, RAMP, patch=patch)
+    assert res.status == "completed"
+    assert seen == [0.0, 0.0]  # before the first stretch, and between the two: the line at 0 V
+    with h5py.File(path, "r") as f:
+        events = [m.decode() for m in f["events/message"][:]]
+    assert sum("one waveform of" in e for e in events) == 2
+
+
+# ---------- every exit path at 0 V, on the simulator's truth ----------
+
+def test_normal_end(tmp_path):
+    res, path = execute(tmp_path)
+    assert res.status == "completed" and summarise(path).status == "completed"
+
+
+def test_breakdown_ends_the_ramp_within_a_block(tmp_path):
+    cfg = clocked(breakdown_voltage=3200.0)
+    res, path = execute(tmp_path, RAMP, cfg=cfg)
+    assert res.status == "completed" and res.stop_kind == "breakdown"
+    with h5py.File(path, "r") as f:
+        s = read_samples(f)
+        ev = {m.decode(): t for t, m in zip(f["events/time"][:], f["events/message"][:])}
+    collapsed = np.nonzero((s["voltage_command"] > 3000) & (s["voltage_monitor"] < 1000))[0][0]
+    t_safe = ev["safe state: confirmed"]
+    block = cfg.acquisition["block"]
+    assert t_safe - s["time"][collapsed] <= block + 3 / cfg.acquisition["rate"] + 1e-9  # within one block
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signals(tmp_path, sig):
+    res, path = execute(tmp_path, subscribers=(At(300, lambda: os.kill(os.getpid(), sig)),))
+    assert res.status == "aborted" and signal.Signals(sig).name in res.reason
+    assert summarise(path).status == "aborted"
+
+
+def test_exception_inside_the_daq_read(tmp_path):
+    def patch(rig):
+        real, calls = rig.acquisition.backend.read_ai, {"n": 0}
+
+        def flaky(n, timeout):
+            calls["n"] += 1
+            if calls["n"] == 30:
+                raise RuntimeError("driver bug")
+            return real(n, timeout)
+        rig.acquisition.backend.read_ai = flaky
+    res, path = execute(tmp_path, patch=patch)
+    assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
+
+
+def test_buffer_overflow_ends_the_run_safely_with_the_reason(tmp_path):
+    res, path = execute(tmp_path, cfg=clocked(daq_overflow_at=1.5))
+    assert res.status == "failed" and res.stop_kind == "instrument_error"
+    assert "buffer overflowed" in res.reason
+    s = summarise(path)
+    assert s.status == "failed" and "overflowed" in s.reason
+
+
+def test_lost_daq_is_reported_as_not_safe(tmp_path):
+    """The device vanishes holding 1 kV: nothing can zero it from here; the run says so."""
+    seen = {}
+    res, path = execute(tmp_path, cfg=clocked(daq_disconnect_at=1.5), safe=False,
+                        patch=lambda rig: seen.update(rig=rig))
+    assert res.status == "failed" and "device gone" in res.reason and "SAFE STATE NOT CONFIRMED" in res.reason
+    sim = seen["rig"].sim
+    assert sim.source_voltage(sim.clock.now()) == pytest.approx(1.0)  # the truth, not hidden
+
+
+def test_amplifier_trip_is_output_lost(tmp_path):
+    res, path = execute(tmp_path, cfg=clocked(overcurrent_at=1.5))
+    assert res.status == "aborted" and res.stop_kind == "output_lost"
+
+
+def test_a_device_count_short_of_the_samples_read_fails_the_run(tmp_path, monkeypatch):
+    from drivers.sim.daq_sim import SimulatedDaq
+
+    monkeypatch.setattr(SimulatedDaq, "acquired", property(lambda self: 0, lambda self, v: None), raising=False)
+    res, path = execute(tmp_path)
+    assert res.status == "failed" and "the device counts 0 samples" in res.reason
+
+
+def test_no_sample_beyond_the_limit_reaches_the_daq():
+    from drivers.errors import SafetyError
+    from lab.rig import Rig
+
+    rig = Rig(dataclasses.replace(clocked(), limit_voltage=1500.0))
+    try:
+        with pytest.raises(SafetyError, match="not armed"):
+            rig.load_clocked(np.array([0.0, 1000.0, 0.0]))
+        rig.arm(confirmed=True)
+        with pytest.raises(SafetyError, match="outside"):
+            rig.load_clocked(np.array([0.0, 1000.0, 1500.1, 0.0]))
+        assert rig.acquisition.backend._wave is None  # nothing was loaded
+        rig.load_clocked(np.array([0.0, 1500.0, 0.0]))  # at the limit is allowed
+        assert rig.acquisition.backend._wave.max() == pytest.approx(1.5)
+    finally:
+        rig.safe_state()
+        rig.close()
+
+
+def test_acquisition_read_rejects_a_malformed_block():
+    from lab.acquisition import ClockedAcquisition
+
+    class Bad:
+        identity = "bad"
+
+        def read_ai(self, n, timeout):
+            return np.full((3, n), np.nan)
+    cfg = clocked()
+    acq = ClockedAcquisition(Bad(), cfg.acquisition, "ao0", (-10.0, 10.0), lambda v: v, lambda v: v)
+    with pytest.raises(InstrumentError, match="non-finite"):
+        acq.read(5)
+
+
+# ---------- the bench and the plan against it ----------
+
+def test_bench_file_errors():
+    base = DAQ_BENCH.read_text()
+    for change, words in (
+        (("[acquisition]", "[monitors]\nkind = \"simulated\"\n[acquisition]"), "give [acquisition] or [monitors]"),
+        (('kind = "daq"\nchannel = "ao0"\nrange = [-10.0, 10.0]', 'kind = "generator"\nchannel = 1'),
+         "needs source.kind = \"daq\""),
+        (("rate = 1000.0", "rate = -5.0"), "acquisition.rate: must be > 0"),
+        (("laser_scale = 4e-3", "laser_scael = 4e-3"), "acquisition.laser_scael: unknown key"),
+        (('kind = "simulated"\nclock', 'kind = "hardware"\nclock'), "acquisition.device"),
+    ):
+        assert change[0] in base, change
+        with pytest.raises(BenchError, match=words.replace("[", r"\[").replace("]", r"\]")):
+            bench_from_toml(base.replace(*change, 1), "daq.toml")
+
+
+def test_a_protocol_faster_than_the_daq_is_refused():
+    cfg = dataclasses.replace(clocked(), acquisition={**clocked().acquisition, "rate": 10.0})
+    with pytest.raises(ProtocolError, match="exceeds the bench's acquisition.rate"):
+        validate(protocol_from_toml(HOLD), cfg.limits)
+
+
+def test_on_the_real_clock_holds_are_exact_and_the_run_keeps_time(tmp_path):
+    """`lab run` on a copy of the DAQ bench with clock = "real": the host's timing cannot shorten or
+    stretch a hold, and the run takes the plan's time (generous bound: the host is shared)."""
+    import time
+
+    bench = tmp_path / "daq_real.toml"
+    bench.write_text(DAQ_BENCH.read_text().replace('clock = "virtual"', 'clock = "real"', 1))
+    proto = tmp_path / "hold.toml"
+    proto.write_text(HOLD)
+    out = tmp_path / "runs"
+    t0 = time.monotonic()
+    r = subprocess.run([*lab_command(), "run", str(proto), "--bench", str(bench), "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    wall = time.monotonic() - t0
+    assert r.returncode == 0, r.stderr
+    (path,) = out.glob("*.h5")
+    with h5py.File(path, "r") as f:
+        s = read_samples(f)
+        assert f.attrs["clock"] == "real"
+    rate = 1000.0
+    assert np.allclose(np.diff(s["time"]), 1 / rate, rtol=0, atol=1e-9)
+    for v in (1000.0, 2000.0):
+        assert np.count_nonzero(s["voltage_command"] == v) == 1000  # 1.0 s holds, to the sample
+    plan_s = 1.0 + 2 * (1.0 + 0.5)
+    assert plan_s <= wall < plan_s + 30.0
