@@ -127,7 +127,7 @@ def sustained(d: Path, rate: float, seconds: float) -> dict:
     plan, _ = validate(proto, cfg.limits)
     rig = Rig(cfg)
     daq = rig.acquisition.backend
-    lags, counts = [], []
+    lags = []
     real_read = daq.read_ai
 
     def timed(n, timeout):
@@ -135,12 +135,6 @@ def sustained(d: Path, rate: float, seconds: float) -> dict:
         lags.append(rig.clock.now() - (daq._t0 + daq._read / daq.rate))  # how far the reads trail the device
         return out
     daq.read_ai = timed
-    real_stop = daq.stop
-
-    def stop():
-        counts.append(daq.acquired)
-        real_stop()
-    daq.stop = stop
     rec = Recorder(d / f"sustained_{rate:g}.h5", {}, "real")
     t = time.monotonic()
     try:
@@ -150,8 +144,10 @@ def sustained(d: Path, rate: float, seconds: float) -> dict:
     with h5py.File(d / f"sustained_{rate:g}.h5", "r") as f:
         in_file = f["samples/time"].size
         held = int(np.count_nonzero(f["samples/voltage_command"][:] == 2000.0))
-    return dict(rate=rate, status=res.status, reason=res.reason, wall=time.monotonic() - t, acquired=sum(counts),
+    half = len(lags) // 2
+    return dict(rate=rate, status=res.status, reason=res.reason, wall=time.monotonic() - t, planned=cfg.samples(plan),
                 in_file=in_file, lag_max=max(lags) if lags else float("nan"),
+                lag_growth=(np.mean(lags[half:]) - np.mean(lags[:half])) / (seconds / 2) if half else float("nan"),
                 hold_error=held / rate - seconds)
 
 
@@ -172,9 +168,11 @@ def main() -> None:
               f"{engine_ceiling(d, 20.0, 10_000.0) / 1e3:.0f} k samples/s")
         for rate in (float(r) for r in args.rates.split(",")):
             r = sustained(d, rate, args.seconds)
+            keeps_up = r["lag_growth"] < 0.01 and r["lag_max"] < 1.0
             print(f"real clock {r['rate']:g} S/s x 3 channels, {args.seconds:g} s hold: {r['status']} "
-                  f"({r['reason']}); wall {r['wall']:.1f} s; acquired {r['acquired']}, in the file {r['in_file']} "
-                  f"(lost {r['acquired'] - r['in_file']}); reads trail the device by at most {r['lag_max'] * 1e3:.1f} ms; "
+                  f"({r['reason']}); wall {r['wall']:.1f} s; {r['in_file']} of {r['planned']} planned samples in the "
+                  f"file; reads trail the device by at most {r['lag_max'] * 1e3:.1f} ms, growing "
+                  f"{r['lag_growth'] * 1e3:.1f} ms/s ({'keeps up' if keeps_up else 'falls behind: the 10 s buffer would overflow'}); "
                   f"hold error {r['hold_error'] * 1e3:+.3f} ms")
 
 

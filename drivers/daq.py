@@ -93,11 +93,15 @@ class NidaqmxBackend:
         for ch in ai_channels:
             self.ai.ai_channels.add_ai_voltage_chan(f"{self.device}/{ch}", min_val=ai_range[0], max_val=ai_range[1])
         self._ai_n = len(ai_channels)
-        self._ao_channel = f"{self.device}/{ao_channel}"
-        self.ao.ao_channels.add_ao_voltage_chan(self._ao_channel, min_val=ao_range[0], max_val=ao_range[1])
         self._rate = float(rate)
         self.ai.timing.cfg_samp_clk_timing(rate, sample_mode=AcquisitionType.CONTINUOUS)
         self.ai.in_stream.input_buf_size = int(max(10.0 * rate, 10_000))  # 10 s of slack before an overflow
+        if ao_channel is None:  # the source is elsewhere (a generator): AI alone, started in software
+            self.ao.close()
+            self.ao = None
+            return
+        self._ao_channel = f"{self.device}/{ao_channel}"
+        self.ao.ao_channels.add_ao_voltage_chan(self._ao_channel, min_val=ao_range[0], max_val=ao_range[1])
         self.ao.triggers.start_trigger.cfg_dig_edge_start_trig(f"/{self.device}/ai/StartTrigger")
 
     def write_ao(self, volts) -> None:
@@ -167,6 +171,9 @@ class NidaqmxBackend:
                     t.close()
             except Exception as exc:  # noqa: BLE001
                 failed.append(f"close task: {exc}")
+        self.ao = self.ai = None
+        if not self._ao_channel:
+            return failed  # no AO line of ours: the source's own safe state zeroes it
         try:
             with self._nidaqmx.Task() as t:
                 t.ao_channels.add_ao_voltage_chan(self._ao_channel)

@@ -78,70 +78,177 @@ class ClockedAcquisition:
     def safe_state(self) -> list[str]:
         """Both tasks stopped and closed, the AO line at 0 V (the source's own safe state follows)."""
         try:
-            return self.backend.safe_state()
+            failed = self.backend.safe_state()
         except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise
-            return [f"DAQ acquisition safe state: {exc}"]
+            failed = [f"DAQ acquisition safe state: {exc}"]
+        return failed if self.ao_channel is not None else []  # AI alone: nothing of ours holds a voltage
+
+
+class _Stretch:
+    """One stretch being sampled: its segments, their commands, and the bookkeeping of a block."""
+
+    def __init__(self, plan, stretch, rate, distance):
+        self.ids, self.segs, self.rate = stretch, [plan[i] for i in stretch], rate
+        self.dist = np.empty(len(self.segs))
+        for j, s in enumerate(self.segs):
+            distance = s.laser_distance if s.laser_distance is not None else distance
+            self.dist[j] = distance
+        self.distance = distance
+        self.current = -1
+
+
+def _process(st: _Stretch, b: Block, t: np.ndarray, cmd: np.ndarray, seg_local: np.ndarray, since: np.ndarray,
+             recorder, monitor, note, subscribers, every: int) -> None:
+    """Record a block, then run the interlocks on each of its samples (the file holds the one that stopped it)."""
+    from .rig import Reading
+
+    block = dict(time=t, time_planned=t, voltage_command=cmd, voltage_monitor=b.voltage, current_monitor=b.current,
+                 displacement=b.displacement, laser_distance=st.dist[seg_local], laser_state=b.state,
+                 segment=np.asarray(st.ids, dtype=np.int32)[seg_local])
+    recorder.append_block(**block)
+    for k in range(t.size):
+        s_loc = int(seg_local[k])
+        if s_loc != st.current:
+            st.current = s_loc
+            monitor.new_segment()
+            note(f"segment {st.ids[s_loc]}: {st.segs[s_loc].label}", float(t[k]))
+        state = STATES[int(b.state[k])]
+        reading = Reading(LaserReading(state, float(b.displacement[k]) if state is ReadingState.VALID else None),
+                          float(b.voltage[k]), float(b.current[k]))
+        monitor.check(st.segs[s_loc], float(cmd[k]), reading, float(since[k]))
+    if subscribers:
+        for k in range(0, t.size, every):
+            sample = {name: v[k].item() for name, v in block.items()}
+            for s in subscribers:
+                s.on_sample(sample)
 
 
 def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str, float | None], None],
                 sig, subscribers, clock_t0: float, prompt: Callable[[Segment], None]) -> None:
-    """Play and sample the whole plan on the DAQ's clock (see the module's docstring)."""
-    from .rig import READ_GRACE, Reading
+    """Play and sample the whole plan on the DAQ's clock (see the module's docstring).
+
+    With a DAQ source each stretch is one AO waveform on the AI clock. With any other source (a
+    function generator) the AI task runs on its own clock, each segment is commanded in software
+    when the samples before its planned start have been read, and the device's sample count is
+    read right after the command: the command takes effect in the file from that sample on, and the
+    change is then looked for on the voltage monitor; both are events in the file, so how the two
+    clocks relate is measured, not assumed. Levels then last to the command latency (a few ms),
+    not to the sample."""
+    from .rig import READ_GRACE
 
     acq: ClockedAcquisition = rig.acquisition
-    clock = rig.clock
-    rate = acq.rate
+    clock, rate = rig.clock, acq.rate
     every = max(1, int(rate // MAX_LIVE_RATE))
-    total_read = 0
-    distance = math.nan
+    total_read, distance, on_clock = 0, math.nan, rig.source_on_daq_clock
+    check = _SerialCheck(rig, recorder, note, clock_t0, acq.acq.get("serial_check", 0.0))
     for stretch in stretches(plan):
         first = plan[stretch[0]]
         if first.move_laser and first.laser_distance is not None:
-            prompt(first)  # at 0 V: the last stretch ended there on the device's clock
-        segs = [plan[i] for i in stretch]
-        cmd, idx, starts = render_stretch(segs, rate)
-        dist = np.empty(len(segs))
-        for j, s in enumerate(segs):
-            distance = s.laser_distance if s.laser_distance is not None else distance
-            dist[j] = distance
-        rig.load_clocked(cmd)
+            if stretch[0] > 0 and not on_clock:
+                rig.set_level(0.0)
+                note("output to 0 V for the operator", None)
+            prompt(first)  # at 0 V (a DAQ source's last waveform ended there on the device's clock)
+        st = _Stretch(plan, stretch, rate, distance)
+        distance = st.distance
+        if on_clock:
+            cmd, idx, starts = render_stretch(st.segs, rate)
+            rig.load_clocked(cmd)
+        else:
+            n_seg = [max(1, int(round(s.duration * rate))) for s in st.segs]
+            starts = np.concatenate([[0], np.cumsum(n_seg)[:-1]]).astype(np.int64)
+            cmd = np.zeros(int(sum(n_seg)))
+            idx = np.repeat(np.arange(len(st.segs), dtype=np.int32), n_seg)
+            rig.load_clocked(None)
         t_start = clock.now() - clock_t0
         rig.start_clocked()
-        note(f"segments {stretch[0]}-{stretch[-1]}: one waveform of {cmd.size} samples at {rate:g} S/s on the DAQ "
-             "clock", t_start)
-        read, current = 0, -1
+        note(f"segments {stretch[0]}-{stretch[-1]}: {cmd.size} samples at {rate:g} S/s on the DAQ clock"
+             + (", one waveform" if on_clock else "; commands in software, timed by the device's sample count"),
+             t_start)
+        k_cmd = starts.copy()  # where each segment's command takes effect (a DAQ source: as planned)
+        since_start = np.empty(cmd.size)
+        pending, seen_from = 0, None
+        read = 0
         while read < cmd.size:
             rig.heartbeat(READ_GRACE)
             sig.check()
-            n = min(acq.block, cmd.size - read)
+            if not on_clock and pending < len(st.segs) and read >= starts[pending]:
+                seg = st.segs[pending]
+                k0 = int(acq.backend.acquired)
+                if seg.kind == "level":
+                    rig.set_level(seg.level)
+                else:
+                    rig.start_segment(seg)
+                k = max(read, min(int(acq.backend.acquired), cmd.size))  # the device's count: the clocks, related
+                k_cmd[pending] = k
+                tail = slice(k, cmd.size)
+                cmd[tail] = (seg.level if seg.kind == "level"
+                             else seg.command((np.arange(k, cmd.size) - k) / rate))
+                note(f"segment {stretch[pending]} commanded within DAQ samples {k0}-{k} (in the file from {k}, "
+                     f"{(k - starts[pending]) / rate * 1e3:+.1f} ms against the plan)", float(t_start + k / rate))
+                seen_from = (pending, k, float(cmd[k - 1]) if k > 0 else 0.0, float(seg.peak if seg.kind != "level"
+                                                                                      else seg.level))
+                pending += 1
+            nxt = starts[pending] if not on_clock and pending < len(st.segs) else cmd.size
+            n = int(min(acq.block, max(1, nxt - read), cmd.size - read))
             b = acq.read(n)
             j = np.arange(read, read + n)
-            t = t_start + j / rate
             seg_local = idx[read:read + n]
-            block = dict(time=t, time_planned=t, voltage_command=cmd[read:read + n], voltage_monitor=b.voltage,
-                         current_monitor=b.current, displacement=b.displacement, laser_distance=dist[seg_local],
-                         laser_state=b.state, segment=(np.asarray(stretch, dtype=np.int32)[seg_local]))
-            recorder.append_block(**block)
-            for k in range(n):
-                s_loc = int(seg_local[k])
-                if s_loc != current:
-                    current = s_loc
-                    monitor.new_segment()
-                    note(f"segment {stretch[s_loc]}: {segs[s_loc].label}", float(t_start + starts[s_loc] / rate))
-                state = STATES[int(b.state[k])]
-                reading = Reading(LaserReading(state, float(b.displacement[k]) if state is ReadingState.VALID
-                                               else None), float(b.voltage[k]), float(b.current[k]))
-                since = (read + k - starts[s_loc]) / rate if read + k < cmd.size - 1 else 0.0  # the end: a step to 0 V
-                monitor.check(segs[s_loc], float(cmd[read + k]), reading, since)
-            if subscribers:
-                for k in range(0, n, every):
-                    sample = {name: (v[k].item() if isinstance(v, np.ndarray) else v) for name, v in block.items()}
-                    for s in subscribers:
-                        s.on_sample(sample)
+            since = (j - k_cmd[seg_local]) / rate
+            since[since < 0] = 0.0
+            if on_clock and read + n == cmd.size:
+                since[-1] = 0.0  # the end: a step to 0 V
+            since_start[read:read + n] = since
+            if seen_from is not None:
+                seen_from = _seen(seen_from, b.voltage, read, rate, note, t_start, stretch)
+            _process(st, b, t_start + j / rate, cmd[read:read + n], seg_local, since, recorder, monitor, note,
+                     subscribers, every)
             read += n
+            check.maybe(t_start + read / rate)
         acquired = int(acq.backend.acquired)  # the device's own count, since this stretch's start
         rig.stop_clocked()
         total_read += read
         if acquired < read:
             raise InstrumentError(f"DAQ: the device counts {acquired} samples in this stretch, {read} were read")
     note(f"DAQ clock: {total_read} samples read and recorded at {rate:g} S/s", None)
+
+
+class _SerialCheck:
+    """The LK-G's serial reading, polled every ``period`` s of the run beside the analog one: a slow
+    cross-check of the analog scale (lab inspect compares the two). It never stops a run: the
+    analog reading is the measurement, and a link that fails is noted and left alone."""
+
+    def __init__(self, rig, recorder, note, clock_t0: float, period: float):
+        self.rig, self.recorder, self.note, self.t0 = rig, recorder, note, clock_t0
+        self.period, self.next, self.lost = float(period), 0.0, period <= 0 or getattr(rig, "laser", None) is None
+
+    def maybe(self, t_run: float) -> None:
+        if self.lost or t_run < self.next:
+            return
+        self.next = t_run + self.period
+        from drivers.errors import InstrumentLost
+
+        try:
+            r = self.rig.laser.read(1)
+            value = r.value if r.ok else math.nan
+            state = LASER_STATE_CODES[r.state.value]
+        except InstrumentLost as exc:
+            self.lost = True
+            self.note(f"serial cross-check: the laser's link is lost ({exc}); the analog reading goes on", None)
+            return
+        except InstrumentError:
+            value, state = math.nan, 4
+        self.recorder.serial_reading(self.rig.clock.now() - self.t0, value, state)
+
+
+def _seen(pending, voltage, read, rate, note, t_start, stretch):
+    """Where the voltage monitor shows a commanded change (half-way from the old value to the new)."""
+    seg, k_cmd, old, new = pending
+    if abs(new - old) < 100.0:
+        return None  # too small a step to time on the monitor
+    half = np.nonzero(np.abs(voltage - old) >= 0.5 * abs(new - old))[0]
+    if half.size:
+        k = read + int(half[0])
+        note(f"segment {stretch[seg]}: the change seen on the voltage monitor at DAQ sample {k} "
+             f"({(k - k_cmd) / rate * 1e3:+.1f} ms after the command)", float(t_start + k / rate))
+        return None
+    return pending if (read - k_cmd) / rate < 1.0 else None  # give up after a second: the interlocks judge it

@@ -140,7 +140,8 @@ class ScpiMonitors(Monitors):
 class DaqAcquisition(Table):
     """``[acquisition] kind = "daq"``: the amplifier's monitors and the LK-G3000's analog output on
     one hardware-clocked NI-DAQmx AI task (replaces ``[monitors]``). With a DAQ source the AO
-    waveform shares the AI sample clock and starts on the AI start trigger."""
+    waveform shares the AI sample clock and starts on the AI start trigger; with a generator the
+    AI task runs alone and each command is timed by the device's sample count."""
 
     kind: Literal["daq"]
     device: Name | None = None  # NI-DAQmx device (needed on hardware; the source's device)
@@ -153,14 +154,13 @@ class DaqAcquisition(Table):
     laser_offset: Finite = 0.0  # m at 0 V
     laser_valid: VoltRange = [-9.99, 9.99]  # V: at or beyond, the output is at a rail (over range or alarm)
     block: Annotated[float, Field(ge=0.001, le=0.1, allow_inf_nan=False)] = 0.02  # s read at a time
+    serial_check: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)] = 0.5  # s between serial cross-check
+    # readings of the LK-G (0: none); they never stop a run: the analog reading is the measurement
 
     def problems(self, monitors: str, source: str, hardware: bool) -> list[str]:
         out = []
         if monitors != "none":
             out.append("[monitors]: give [acquisition] or [monitors], not both (the DAQ reads the monitors)")
-        if source != "daq":
-            out.append("acquisition.kind: a DAQ acquisition needs source.kind = \"daq\" (the AO shares its clock); "
-                       "a generator source with DAQ acquisition is not built yet")
         if hardware and self.device is None:
             out.append("acquisition.device: the NI-DAQmx device name is needed on a hardware bench")
         for key in ("range", "laser_valid"):
@@ -186,6 +186,8 @@ class Sim(Table):
     laser_noise: NonNegative = 0.5e-6  # m rms
     monitor_noise: NonNegative = 1e-4  # V rms
     laser_transport: Literal["pty", "socket"] = "pty" if os.name == "posix" else "socket"  # the LK-G link
+    laser_analog_scale: Positive | None = None  # m/V the simulated controller's analog output really has
+    # (None: what [acquisition] laser_scale says), so a mis-set scale can be rehearsed
     faults: dict[str, Any] = Field(default_factory=dict)
 
 

@@ -50,7 +50,8 @@ class BenchConfig:
         if self.acquisition is None:
             return plan_samples(plan)
         rate = self.acquisition["rate"]
-        return int(sum(max(1, round(s.duration * rate)) for s in plan) + len(stretches(plan)))
+        ends = len(stretches(plan)) if self.source["kind"] == "daq" else 0  # a waveform's closing 0 V sample
+        return int(sum(max(1, round(s.duration * rate)) for s in plan) + ends)
 
     @property
     def limits(self) -> BenchLimits:

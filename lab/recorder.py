@@ -29,7 +29,7 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .schema import EVENTS, REASON_BYTES, SAMPLES, SCHEMA_VERSION, SEGMENTS, STATUS
+from .schema import EVENTS, LASER_SERIAL, REASON_BYTES, SAMPLES, SCHEMA_VERSION, SEGMENTS, STATUS
 
 CHUNK = 4096
 BYTES_PER_SAMPLE = sum(np.dtype(f.dtype).itemsize for f in SAMPLES)
@@ -122,6 +122,14 @@ class Recorder:
             d = e.create_dataset(fld.name, shape=(0,), maxshape=(None,), chunks=(256,), dtype=dt)
             d.attrs["units"] = fld.units
             self.ev[fld.name] = d
+        ls = self.f.create_group("laser_serial")
+        self.serial = {}
+        for fld in LASER_SERIAL:
+            d = ls.create_dataset(fld.name, shape=(0,), maxshape=(None,), chunks=(256,), dtype=fld.dtype)
+            d.attrs["units"] = fld.units
+            d.attrs["description"] = fld.doc
+            self.serial[fld.name] = d
+        self._sbuf: list[tuple[float, float, int]] = []
         self.f.swmr_mode = True
         self._buf: dict[str, list] = {f.name: [] for f in SAMPLES}  # single samples, in order ...
         self._chunks: dict[str, list[np.ndarray]] = {f.name: [] for f in SAMPLES}  # ... packed, and blocks
@@ -164,6 +172,10 @@ class Recorder:
                 lst.clear()
             self._pending += n
 
+    def serial_reading(self, t: float, displacement: float, state: int) -> None:
+        """One cross-check reading of the laser's serial link (hardware-clocked runs)."""
+        self._sbuf.append((t, displacement, state))
+
     def event(self, t: float, message: str) -> None:
         self._ebuf.append((t, message))
 
@@ -195,7 +207,14 @@ class Recorder:
             self.ev["time"][m:] = [t for t, _ in self._ebuf]
             self.ev["message"][m:] = [s for _, s in self._ebuf]
             self._ebuf.clear()
-        for d in (*self.ds.values(), *self.ev.values()):
+        if self._sbuf:
+            m = self.serial["time"].shape[0]
+            cols = list(zip(*self._sbuf))
+            for name, col in zip(("time", "displacement", "laser_state"), cols):
+                self.serial[name].resize((m + len(self._sbuf),))
+                self.serial[name][m:] = np.asarray(col, dtype=self.serial[name].dtype)
+            self._sbuf.clear()
+        for d in (*self.ds.values(), *self.ev.values(), *self.serial.values()):
             d.flush()
         self.f.flush()
         self._last_flush = time.monotonic()
@@ -215,7 +234,7 @@ class Recorder:
             # HDF5's state for this file is broken: closing it (or letting the interpreter's shutdown
             # close it) writes again, fails, and has crashed the process. Never touch it again here:
             # keep every handle referenced, and let the caller leave with os._exit (see ``abandoned``).
-            _ABANDONED.append((self.f, self.ds, self.ev, self.st))
+            _ABANDONED.append((self.f, self.ds, self.ev, self.st, self.serial))
             self._sidecar(status, f"{reason}; run file: {self.broken} (samples up to the last good flush are "
                                   "kept; the file opens read-only)", stop_kind)
             return False
@@ -235,7 +254,7 @@ class Recorder:
             self.f.close()
         except Exception:  # noqa: BLE001
             stamped = False
-        self.ds, self.ev, self.st = {}, {}, {}
+        self.ds, self.ev, self.st, self.serial = {}, {}, {}, {}
         if not stamped:
             self._sidecar(status, reason, stop_kind)
         return stamped

@@ -113,11 +113,19 @@ class Rig:
             backend = SimulatedDaq(self.sim, {a["voltage_channel"]: "voltage_monitor",
                                               a["current_channel"]: "current_monitor",
                                               a["laser_channel"]: "laser_analog"},
-                                   laser_scale=a["laser_scale"], laser_offset=a["laser_offset"], ai_range=a["range"])
+                                   laser_scale=cfg.sim.get("laser_analog_scale") or a["laser_scale"],
+                                   laser_offset=a["laser_offset"], ai_range=a["range"])
         else:
             backend = NidaqmxBackend(a["device"] or src["device"])
-        return ClockedAcquisition(backend, a, src["channel"], tuple(src["range"]),
+        on_clock = src["kind"] == "daq"  # the AO line shares the AI clock; any other source is commanded
+        return ClockedAcquisition(backend, a, src["channel"] if on_clock else None,
+                                  tuple(src["range"]) if on_clock else (0.0, 0.0),
                                   self.amplifier.output_from_monitor, self.amplifier.current_from_monitor)
+
+    @property
+    def source_on_daq_clock(self) -> bool:
+        """The source's waveforms play on the acquisition's sample clock (a DAQ line of its device)."""
+        return self.acquisition is not None and self.acquisition.ao_channel is not None
 
     @property
     def identities(self) -> dict[str, str]:
@@ -173,12 +181,19 @@ class Rig:
         self.source.play(seg, self.amplifier.source_volts)
 
     # ---- hardware-clocked stretches (lab.acquisition) ----
-    def load_clocked(self, command: np.ndarray) -> None:
+    def load_clocked(self, command: np.ndarray | None) -> None:
         """Load one stretch's waveform (V at the output) on the DAQ's clocked AO task; refuses any
-        sample beyond the configured limit (the Trek virtual instrument converts and checks)."""
+        sample beyond the configured limit (the Trek virtual instrument converts and checks).
+        ``None``: the source is commanded in software and the AI task runs alone."""
         self._require_armed()
-        src = np.asarray(self.amplifier.source_volts(np.asarray(command, float)), float)
         acq = self.acquisition
+        if command is None:  # a source commanded in software: the AI task alone
+            if acq.ao_channel is not None:
+                raise SafetyError("a DAQ source plays its stretch as a waveform")
+            if not acq.configured:
+                acq.configure()
+            return
+        src = np.asarray(self.amplifier.source_volts(np.asarray(command, float)), float)
         if not acq.configured:
             self.source.release()  # the on-demand task gives the line to the clocked pair
             acq.configure()

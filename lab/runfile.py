@@ -161,6 +161,8 @@ class RunSummary:
     duration: float  # s of samples
     invalid_readings: int = 0  # laser readings that were not valid
     watchdog: list[str] = field(default_factory=list)
+    acquisition: str = "software"  # how the samples were timed: "daq" (the DAQ's clock) or "software"
+    serial_check: dict | None = None  # the serial cross-check of the analog laser scale (clocked runs)
 
     def to_json_dict(self) -> dict:
         return self.__dict__.copy()
@@ -175,6 +177,24 @@ def read_samples(f: h5py.File) -> dict[str, np.ndarray]:
     return {k: f["samples"][k][:n] for k in f["samples"]}
 
 
+def serial_crosscheck(f: h5py.File, n: int) -> dict | None:
+    """The LK-G's serial readings against the analog ones taken at the same time (where the analog
+    reading is steady within ±10 samples): slope and offset of analog on serial, rms difference."""
+    if "laser_serial" not in f or f["laser_serial/time"].shape[0] == 0 or n < 21:
+        return None
+    ts, xs = f["laser_serial/time"][:], f["laser_serial/displacement"][:]
+    t, x = f["samples/time"][:n], f["samples/displacement"][:n]
+    k = np.clip(np.searchsorted(t, ts), 10, n - 11)
+    steady = np.abs(x[k + 10] - x[k - 10]) < 10e-6
+    ok = np.isfinite(xs) & np.isfinite(x[k]) & steady
+    out = {"readings": int(ts.size), "compared": int(ok.sum()), "units": {"offset": "m", "rms_difference": "m"}}
+    if ok.sum() >= 3 and np.ptp(xs[ok]) > 0:
+        slope, offset = np.polyfit(xs[ok], x[k][ok], 1)
+        out.update(slope=float(slope), offset=float(offset),
+                   rms_difference=float(np.sqrt(np.mean((x[k][ok] - xs[ok]) ** 2))))
+    return out
+
+
 def summarise(path: str | Path) -> RunSummary:
     with open_run(path) as f:
         try:
@@ -184,10 +204,13 @@ def summarise(path: str | Path) -> RunSummary:
             t = f["samples"]["time"]
             duration = float(t[n - 1]) if n else 0.0
             invalid = int(np.count_nonzero(f["samples"]["laser_state"][:n])) if "laser_state" in f["samples"] else 0
+            acq = json.loads(_text(a["acquisition"])) if "acquisition" in a else {"clock": "software"}
+            clock = f"daq at {acq['rate']:g} S/s" if acq.get("clock") == "daq" else "software"
             return RunSummary(str(path), e.status, e.reason, _text(a.get("protocol_name", "")),
                               _text(a.get("protocol_kind", "")), n,
                               {k: _text(f["samples"][k].attrs.get("units", "?")) for k in f["samples"]},
-                              _text(a.get("start_time", "")), e.end_time, duration, invalid, e.watchdog)
+                              _text(a.get("start_time", "")), e.end_time, duration, invalid, e.watchdog,
+                              clock, serial_crosscheck(f, n))
         except (OSError, KeyError, ValueError, TypeError, IndexError) as exc:
             raise RunFileError(f"{path}: corrupt run file ({type(exc).__name__}: {exc})") from None
 

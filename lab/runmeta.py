@@ -27,8 +27,9 @@ UNITS = {
     "limit_voltage": "V", "source.range": "V", "source.hardware_watchdog": "s", "laser.unit": "m",
     "laser.full_scale": "m", "laser.baud": "bit/s", "monitors.range": "V", "sim.lag_time": "s",
     "acquisition.rate": "S/s", "acquisition.range": "V", "acquisition.laser_scale": "m/V",
-    "acquisition.laser_offset": "m", "acquisition.laser_valid": "V", "acquisition.block": "s",
+    "acquisition.laser_offset": "m", "acquisition.laser_valid": "V", "acquisition.block": "s", "acquisition.serial_check": "s",
     "sim.leak_resistance": "ohm", "sim.laser_offset": "m", "sim.laser_noise": "m", "sim.monitor_noise": "V",
+    "sim.laser_analog_scale": "m/V",
 }
 
 

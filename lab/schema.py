@@ -107,6 +107,12 @@ EVENTS: tuple[Field, ...] = (
     Field("message", "", "str", "what happened (segment start, laser moved, interlock, ...)"),
 )
 
+LASER_SERIAL: tuple[Field, ...] = (
+    Field("time", "s", "f8", "from the run's start, when the serial reading returned"),
+    Field("displacement", "m", "f8", "the LK-G3000's serial reading (NaN where invalid, over range or lost)"),
+    Field("laser_state", "1", "i1", "as in `samples`; 4: lost on the link"),
+)
+
 LASER_STATE_CODES = {"valid": 0, "invalid": 1, "over_range_high": 2, "over_range_low": 3}
 
 
@@ -141,6 +147,9 @@ def markdown() -> str:
     out += table(SAMPLES, "dataset")
     out += ["", "## Group `events`", ""]
     out += table(EVENTS, "dataset")
+    out += ["", "## Group `laser_serial` (hardware-clocked runs: the serial reading, polled slowly beside the DAQ's",
+            "analog one, a cross-check of `acquisition.laser_scale`; empty on a polled run)", ""]
+    out += table(LASER_SERIAL, "dataset")
     out += ["", "## Group `analysis` (written by `lab fit`, never altering `samples`)", "",
             "One subgroup per fit (`analysis/fit_<n>`), with attributes for the free parameters, their",
             "uncertainties, the correlation matrix, goodness of fit and the predicted failure, and",

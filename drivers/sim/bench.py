@@ -102,6 +102,8 @@ class SimulatedBench:
         self._daq_ao: tuple[float, float, np.ndarray] | None = None  # (t0, rate, volts)
         self._daq_sine: tuple[float, float, float, float] | None = None  # (t0, t_end, Hz, source Vpp)
         self.generator = GeneratorSimulator(clock=self.clock.now, faults=f)
+        self.generator.before_change = self.advance
+        self.sampler = None  # a clocked DAQ (drivers.sim.daq_sim.SimulatedDaq): sampled at its clock edges
         self.laser = KeyenceSimulator(self._laser_values, baud=settings.laser_baud, clock=self.clock.now,
                                       faults=f, full_scale=settings.laser_full_scale, seed=settings.seed,
                                       transport=settings.laser_transport)
@@ -162,9 +164,16 @@ class SimulatedBench:
         """Integrate the rig up to time t (default: the clock's now)."""
         with self._lock:
             t = self.clock.now() if t is None else t
-            while self.t < t - 1e-9:  # sub-nanosecond remainders of clock arithmetic are not steps
+            while True:
+                edge = self.sampler.next_edge() if self.sampler is not None else None
+                if edge is not None and edge <= min(t, self.t) + 1e-9:
+                    self.sampler.take(self)  # a DAQ clock edge reached: the state then, not later
+                    continue
+                if not self.t < t - 1e-9:  # sub-nanosecond remainders of clock arithmetic are not steps
+                    break
+                end = t if edge is None else min(t, edge)
                 static = self._source_static()
-                dt = (t - self.t) if static else min(self.MAX_STEP, t - self.t)
+                dt = (end - self.t) if static else min(self.MAX_STEP, end - self.t)
                 self._step(dt)
 
     def _source_static(self) -> bool:
@@ -237,6 +246,12 @@ class SimulatedBench:
             spec, n = self.s.amplifier, self.s.monitor_noise
             return (self.output / spec.voltage_monitor + self.rng.gauss(0, n),
                     self.current / spec.current_monitor + self.rng.gauss(0, n))
+
+    def displacement_now(self) -> float | None:
+        """The true laser displacement at the bench's own time (no advance), m; None when the beam misses."""
+        if self.crawler is not None:
+            return self.position
+        return self.bending.surface_height(self.theta, self.laser_distance, self.s.laser_surface)
 
     def displacement(self, t: float | None = None) -> float | None:
         """The true laser displacement at t (default now), in m; None when the beam misses."""

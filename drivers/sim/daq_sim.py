@@ -78,7 +78,6 @@ class SimulatedDaq:
         self._wave: np.ndarray | None = None
         self._t0: float | None = None
         self._read = 0
-        self.acquired = 0  # samples per channel acquired since the task started (NI's total count)
         self.buffer_seconds = 10.0  # the AI buffer holds this much (drivers.daq sets NI's to 10 s too)
 
     @property
@@ -99,10 +98,12 @@ class SimulatedDaq:
             if name not in SIGNALS:
                 raise ValueError(f"simulated DAQ: AI channel {ch!r} is wired to nothing (signals: {', '.join(SIGNALS)})")
         self.ai, self.rate, self.ao_range = sig, float(rate), (float(ao_range[0]), float(ao_range[1]))
-        self.acquired = 0
+        self.has_ao = ao_channel is not None  # else the amplifier's source is elsewhere (a generator)
 
     def write_ao(self, volts) -> None:
         self._alive("write")
+        if not getattr(self, "has_ao", True):
+            raise SafetyError("DAQ: configured without an AO line")
         v = np.asarray(volts, float)
         if v.ndim != 1 or v.size < 2 or not np.all(np.isfinite(v)):
             raise SafetyError("DAQ: the AO waveform must be a finite 1-D array of at least 2 samples")
@@ -114,18 +115,32 @@ class SimulatedDaq:
 
     def start(self) -> None:
         self._alive("start")
-        self._t0 = self.bench.clock.now()
-        self._read = 0
-        self.acquired = 0  # NI counts from the task's start
-        if self._wave is not None:
-            self.bench.daq_play(self._t0, self.rate, self._wave)
+        b = self.bench
+        with b._lock:
+            b.advance()
+            self._t0 = b.clock.now()
+            self._read = 0
+            self._taken: list[tuple[float, float, float]] = []  # (output V, A, displacement m or NaN)
+            if self._wave is not None:
+                b.daq_play(self._t0, self.rate, self._wave)
+            b.sampler = self
+
+    # ---- the device's clock: the bench takes a sample at each edge as it integrates ----
+    def next_edge(self) -> float | None:
+        return None if self._t0 is None else self._t0 + (self._read + len(self._taken)) / self.rate
+
+    def take(self, b) -> None:
+        f, t = b.s.faults, self.next_edge()
+        d = b.displacement_now()
+        bad = d is None or f.active(f.laser_invalid, t) or f.active(f.laser_over_range, t)
+        self._taken.append((b.output, b.current, math.nan if bad else d))
 
     def read_ai(self, n: int, timeout: float) -> np.ndarray:
         """n samples per channel at the sample clock; blocks (the clock moves on) until acquired."""
         if self._t0 is None:
             raise InstrumentError("DAQ: read before start")
         b, f = self.bench, self.bench.s.faults
-        t_end = self._t0 + (self._read + n) / self.rate
+        t_end = self._t0 + (self._read + n - 1) / self.rate  # the block's last clock edge
         wait = t_end - b.clock.now()
         if wait > timeout:
             raise InstrumentTimeout(f"DAQ: {n} samples need {wait:.3g} s > timeout {timeout:.3g} s")
@@ -135,19 +150,16 @@ class SimulatedDaq:
         if (f.daq_overflow_at is not None and b.clock.now() >= f.daq_overflow_at) or behind > self.buffer_seconds:
             raise InstrumentError("DAQ: the AI buffer overflowed: samples were lost before they were read "
                                   "(NI-DAQmx -200279)")
-        times = self._t0 + (self._read + np.arange(n)) / self.rate  # converted at the clock edge that updates the AO
-        vout, cur, disp = np.empty(n), np.empty(n), np.empty(n)
-        for k, t in enumerate(times):
-            b.advance(t)
-            vout[k], cur[k] = b.output, b.current
-            d = b.displacement(t)
-            bad = d is None or f.active(f.laser_invalid, t) or f.active(f.laser_over_range, t)
-            disp[k] = math.nan if bad else d
+        with b._lock:
+            b.advance(max(t_end, b.t))
+            while len(self._taken) < n:  # the last edge at exactly the bench's time
+                self.take(b)
+            got = np.array(self._taken[:n]).T
+            del self._taken[:n]
+        vout, cur, disp = got
         spec, noise = b.s.amplifier, b.s.monitor_noise
-        sig = {"voltage_monitor": vout / spec.voltage_monitor + b.np_rng.normal(0.0, noise, n) if noise else
-               vout / spec.voltage_monitor,
-               "current_monitor": cur / spec.current_monitor + b.np_rng.normal(0.0, noise, n) if noise else
-               cur / spec.current_monitor}
+        sig = {"voltage_monitor": vout / spec.voltage_monitor + (b.np_rng.normal(0.0, noise, n) if noise else 0.0),
+               "current_monitor": cur / spec.current_monitor + (b.np_rng.normal(0.0, noise, n) if noise else 0.0)}
         reading = b.s.laser_offset + disp + (b.np_rng.normal(0.0, b.s.laser_noise, n) if b.s.laser_noise else 0.0)
         laser_v = (reading - self.laser_offset) / self.laser_scale
         sig["laser_analog"] = np.where(np.isnan(laser_v), self.ai_range[1], laser_v)  # the alarm sits at the rail
@@ -157,21 +169,30 @@ class SimulatedDaq:
         for j, name in enumerate(self.ai):
             out[j] = np.clip(lo + np.round((sig[name] - lo) / lsb) * lsb, lo, hi)
         self._read += n
-        self.acquired += n
         return out
 
+    @property
+    def acquired(self) -> int:
+        """Samples per channel the device has acquired since the task started, now (NI's total count)."""
+        if self._t0 is None:
+            return self._read
+        return max(self._read, int((self.bench.clock.now() - self._t0) * self.rate + 1e-9) + 1)
+
     def stop(self) -> None:
+        self.bench.sampler = None
         self.bench.daq_stop()
         self._t0 = None
 
     def safe_state(self) -> list[str]:
         """Tasks stopped and the line at 0 V (a lost device cannot be told: its line holds)."""
         self._wave, self._t0 = None, None
+        self.bench.sampler = None
         try:
             self._alive("safe state")
         except InstrumentLost as exc:
             return [str(exc)]
-        self.bench.daq_level(0.0)
+        if getattr(self, "has_ao", True):
+            self.bench.daq_level(0.0)
         return []
 
     def close(self) -> None:

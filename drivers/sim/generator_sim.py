@@ -72,6 +72,7 @@ class GeneratorSimulator(ScpiServer):
         self._lock = threading.Lock()
         self._visa_error_done = False
         self._dropped = False
+        self.before_change: Callable[[], None] | None = None  # the bench integrates up to now first
         super().__init__("scpi-sim")
 
     def should_drop(self) -> bool:
@@ -122,6 +123,8 @@ class GeneratorSimulator(ScpiServer):
             self._visa_error_done = True
             self.errors.append('-350,"Queue overflow"')
         for cmd in filter(None, (c.strip() for c in line.split(";"))):
+            if self.before_change is not None and not cmd.split(" ")[0].endswith("?"):
+                self.before_change()  # the physics so far ran on the old settings
             with self._lock:
                 self.log.append(cmd)
                 try:

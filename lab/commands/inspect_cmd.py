@@ -30,7 +30,13 @@ def main(args: argparse.Namespace) -> int:
     print(f"status:    {s.status}")
     print(f"reason:    {s.reason}")
     print(f"protocol:  {s.protocol_name} ({s.protocol_kind})")
-    print(f"samples:   {s.samples} over {s.duration:.3f} s")
+    print(f"samples:   {s.samples} over {s.duration:.3f} s, timed by {s.acquisition}")
+    c = s.serial_check
+    if c is not None and "slope" in c:
+        print(f"serial:    {c['compared']} of {c['readings']} serial laser readings against the analog ones: analog = "
+              f"{c['offset'] * 1e6:+.2f} µm + {c['slope']:.5f} × serial, rms difference {c['rms_difference'] * 1e6:.2f} µm")
+    elif c is not None:
+        print(f"serial:    {c['readings']} serial laser readings, {c['compared']} comparable (too few for a scale)")
     if s.invalid_readings:
         print(f"warning:   {s.invalid_readings} of {s.samples} laser readings invalid or over range")
     print(f"started:   {s.start_time}")

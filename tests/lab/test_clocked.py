@@ -30,8 +30,16 @@ DAQ_BENCH = BENCHES / "simulated_daq.toml"
 CRAWLER_DAQ = BENCHES / "crawler_daq.toml"
 
 
+GENERATOR_DAQ = (BENCHES / "simulated.toml").read_text().replace(  # a generator source, the DAQ acquiring
+    '[monitors]\nkind = "simulated"\n', '[acquisition]\nkind = "daq"\nrate = 1000.0\nlaser_scale = 4e-3\n')
+
+
 def clocked(path=DAQ_BENCH, **faults):
-    return dataclasses.replace(load_bench(path), faults=Faults(**faults))
+    cfg = bench_from_toml(GENERATOR_DAQ, "generator_daq.toml") if path == "generator" else load_bench(path)
+    return dataclasses.replace(cfg, faults=Faults(**faults))
+
+
+SOURCES = pytest.mark.parametrize("src", [DAQ_BENCH, "generator"], ids=["daq-source", "generator-source"])
 
 
 def execute(tmp_path, text=HOLD, cfg=None, **kw):
@@ -74,6 +82,8 @@ def test_the_file_says_it_was_acquired_on_the_daq_clock(tmp_path):
         acq = json.loads(f.attrs["acquisition"])
         bench = json.loads(f.attrs["bench_resolved"])
     assert acq["clock"] == "daq" and acq["rate"] == 1000.0 and acq["protocol_rate"] == 20.0
+    r = subprocess.run([*lab_command(), "inspect", str(path)], capture_output=True, text=True)
+    assert "timed by daq at 1000 S/s" in r.stdout and "× serial" in r.stdout
     assert bench["acquisition"]["laser_scale"] == 4e-3 and bench["units"]["acquisition.laser_scale"] == "m/V"
 
 
@@ -92,7 +102,8 @@ def test_crawler_is_sampled_at_least_100_times_a_cycle(tmp_path):
     assert len(speeds) == 3 and all(sp.speed > 0 for sp in speeds)
 
 
-def test_staircase_with_a_laser_move_is_two_waveforms_and_the_prompt_is_at_0_v(tmp_path):
+@SOURCES
+def test_staircase_with_a_laser_move_is_two_stretches_and_the_prompt_is_at_0_v(src, tmp_path):
     seen = []
 
     def patch(rig):
@@ -102,23 +113,25 @@ def test_staircase_with_a_laser_move_is_two_waveforms_and_the_prompt_is_at_0_v(t
             seen.append(rig.sim.source_voltage(rig.sim.clock.now()))
             move(distance)
         rig.operator.fn = hand
-    res, path = execute(tmp_path, RAMP, patch=patch)
+    res, path = execute(tmp_path, RAMP, cfg=clocked(src), patch=patch)
     assert res.status == "completed"
-    assert seen == [0.0, 0.0]  # before the first stretch, and between the two: the line at 0 V
+    assert seen == [0.0, 0.0]  # before the first stretch, and between the two: the source at 0 V
     with h5py.File(path, "r") as f:
         events = [m.decode() for m in f["events/message"][:]]
-    assert sum("one waveform of" in e for e in events) == 2
+    assert sum("samples at 1000 S/s on the DAQ clock" in e for e in events) == 2
 
 
 # ---------- every exit path at 0 V, on the simulator's truth ----------
 
-def test_normal_end(tmp_path):
-    res, path = execute(tmp_path)
+@SOURCES
+def test_normal_end(src, tmp_path):
+    res, path = execute(tmp_path, cfg=clocked(src))
     assert res.status == "completed" and summarise(path).status == "completed"
 
 
-def test_breakdown_ends_the_ramp_within_a_block(tmp_path):
-    cfg = clocked(breakdown_voltage=3200.0)
+@SOURCES
+def test_breakdown_ends_the_ramp_within_a_block(src, tmp_path):
+    cfg = clocked(src, breakdown_voltage=3200.0)
     res, path = execute(tmp_path, RAMP, cfg=cfg)
     assert res.status == "completed" and res.stop_kind == "breakdown"
     with h5py.File(path, "r") as f:
@@ -131,13 +144,15 @@ def test_breakdown_ends_the_ramp_within_a_block(tmp_path):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signals(tmp_path, sig):
-    res, path = execute(tmp_path, subscribers=(At(300, lambda: os.kill(os.getpid(), sig)),))
+@SOURCES
+def test_signals(src, tmp_path, sig):
+    res, path = execute(tmp_path, cfg=clocked(src), subscribers=(At(300, lambda: os.kill(os.getpid(), sig)),))
     assert res.status == "aborted" and signal.Signals(sig).name in res.reason
     assert summarise(path).status == "aborted"
 
 
-def test_exception_inside_the_daq_read(tmp_path):
+@SOURCES
+def test_exception_inside_the_daq_read(src, tmp_path):
     def patch(rig):
         real, calls = rig.acquisition.backend.read_ai, {"n": 0}
 
@@ -147,16 +162,38 @@ def test_exception_inside_the_daq_read(tmp_path):
                 raise RuntimeError("driver bug")
             return real(n, timeout)
         rig.acquisition.backend.read_ai = flaky
-    res, path = execute(tmp_path, patch=patch)
+    res, path = execute(tmp_path, cfg=clocked(src), patch=patch)
     assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
 
 
-def test_buffer_overflow_ends_the_run_safely_with_the_reason(tmp_path):
-    res, path = execute(tmp_path, cfg=clocked(daq_overflow_at=1.5))
+@SOURCES
+def test_buffer_overflow_ends_the_run_safely_with_the_reason(src, tmp_path):
+    res, path = execute(tmp_path, cfg=clocked(src, daq_overflow_at=1.5))
     assert res.status == "failed" and res.stop_kind == "instrument_error"
     assert "buffer overflowed" in res.reason
     s = summarise(path)
     assert s.status == "failed" and "overflowed" in s.reason
+
+
+def test_lost_daq_acquiring_for_a_generator_still_ends_safe(tmp_path):
+    """Only the acquisition is gone: the generator is still there to be switched off, so the run
+    fails on the lost device and its safe state is confirmed."""
+    res, path = execute(tmp_path, cfg=clocked("generator", daq_disconnect_at=1.5))
+    assert res.status == "failed" and res.stop_kind == "instrument_lost" and not res.safe_state_failures
+
+
+def test_generator_commands_are_timed_by_the_device_and_seen_on_the_monitor(tmp_path):
+    res, path = execute(tmp_path, cfg=clocked("generator"))
+    assert res.status == "completed"
+    with h5py.File(path, "r") as f:
+        s = read_samples(f)
+        events = [m.decode() for m in f["events/message"][:]]
+    commanded = [e for e in events if " commanded within DAQ samples " in e]
+    seen = [e for e in events if "seen on the voltage monitor at DAQ sample" in e]
+    assert len(commanded) == 5 and len(seen) == 4  # baseline, 1 kV, rest, 2 kV, rest; the baseline is no step
+    for v in (1000.0, 2000.0):  # on the virtual clock a command takes no time: exact holds here too
+        assert np.count_nonzero(s["voltage_command"] == v) == 1000
+    assert np.allclose(np.diff(s["time"]), 1e-3, rtol=0, atol=1e-9)
 
 
 def test_lost_daq_is_reported_as_not_safe(tmp_path):
@@ -169,16 +206,18 @@ def test_lost_daq_is_reported_as_not_safe(tmp_path):
     assert sim.source_voltage(sim.clock.now()) == pytest.approx(1.0)  # the truth, not hidden
 
 
-def test_amplifier_trip_is_output_lost(tmp_path):
-    res, path = execute(tmp_path, cfg=clocked(overcurrent_at=1.5))
+@SOURCES
+def test_amplifier_trip_is_output_lost(src, tmp_path):
+    res, path = execute(tmp_path, cfg=clocked(src, overcurrent_at=1.5))
     assert res.status == "aborted" and res.stop_kind == "output_lost"
 
 
-def test_a_device_count_short_of_the_samples_read_fails_the_run(tmp_path, monkeypatch):
+@SOURCES
+def test_a_device_count_short_of_the_samples_read_fails_the_run(src, tmp_path, monkeypatch):
     from drivers.sim.daq_sim import SimulatedDaq
 
-    monkeypatch.setattr(SimulatedDaq, "acquired", property(lambda self: 0, lambda self, v: None), raising=False)
-    res, path = execute(tmp_path)
+    monkeypatch.setattr(SimulatedDaq, "acquired", property(lambda self: 0))
+    res, path = execute(tmp_path, cfg=clocked(src))
     assert res.status == "failed" and "the device counts 0 samples" in res.reason
 
 
@@ -221,8 +260,6 @@ def test_bench_file_errors():
     base = DAQ_BENCH.read_text()
     for change, words in (
         (("[acquisition]", "[monitors]\nkind = \"simulated\"\n[acquisition]"), "give [acquisition] or [monitors]"),
-        (('kind = "daq"\nchannel = "ao0"\nrange = [-10.0, 10.0]', 'kind = "generator"\nchannel = 1'),
-         "needs source.kind = \"daq\""),
         (("rate = 1000.0", "rate = -5.0"), "acquisition.rate: must be > 0"),
         (("laser_scale = 4e-3", "laser_scael = 4e-3"), "acquisition.laser_scael: unknown key"),
         (('kind = "simulated"\nclock', 'kind = "hardware"\nclock'), "acquisition.device"),
@@ -263,3 +300,21 @@ def test_on_the_real_clock_holds_are_exact_and_the_run_keeps_time(tmp_path):
         assert np.count_nonzero(s["voltage_command"] == v) == 1000  # 1.0 s holds, to the sample
     plan_s = 1.0 + 2 * (1.0 + 0.5)
     assert plan_s <= wall < plan_s + 30.0
+
+
+def test_the_serial_reading_cross_checks_the_analog_scale(tmp_path):
+    """`lab inspect` compares the LK-G's slow serial readings with the analog ones: right when the
+    bench's laser_scale matches the controller, and the mismatch shown when it does not."""
+    from lab.runfile import summarise
+
+    cfg = clocked()
+    cfg = dataclasses.replace(cfg, acquisition={**cfg.acquisition, "serial_check": 0.05})
+    good, _ = execute(tmp_path, RAMP, cfg=cfg, name="good.h5")
+    c = summarise(tmp_path / "good.h5").serial_check
+    assert c["compared"] >= 20 and c["slope"] == pytest.approx(1.0, abs=2e-3) and c["rms_difference"] < 5e-6
+    wrong = dataclasses.replace(cfg, sim={**cfg.sim, "laser_analog_scale": 4.4e-3})  # controller set to ±44 mm
+    execute(tmp_path, RAMP, cfg=wrong, name="wrong.h5")
+    c = summarise(tmp_path / "wrong.h5").serial_check
+    assert c["slope"] == pytest.approx(4.0 / 4.4, rel=2e-3)
+    r = subprocess.run([*lab_command(), "inspect", str(tmp_path / "wrong.h5")], capture_output=True, text=True)
+    assert r.returncode == 0 and "0.909" in r.stdout and "× serial" in r.stdout
