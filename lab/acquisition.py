@@ -147,7 +147,9 @@ def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str
             if stretch[0] > 0 and not on_clock:
                 rig.set_level(0.0)
                 note("output to 0 V for the operator", None)
+            rig.watch_idle(True)  # the monitors stay watched while the operator works
             prompt(first)  # at 0 V (a DAQ source's last waveform ended there on the device's clock)
+            rig.watch_idle(False)  # (if the prompt raises, the safe state closes the task)
         st = _Stretch(plan, stretch, rate, distance)
         distance = st.distance
         if on_clock:

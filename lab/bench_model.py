@@ -185,6 +185,7 @@ class Sim(Table):
     laser_offset: Finite = 0.5e-3  # m
     laser_noise: NonNegative = 0.5e-6  # m rms
     monitor_noise: NonNegative = 1e-4  # V rms
+    monitor_bandwidth: Positive | None = None  # Hz: the monitors' bandwidth as the simulated DAQ samples them
     laser_transport: Literal["pty", "socket"] = "pty" if os.name == "posix" else "socket"  # the LK-G link
     laser_analog_scale: Positive | None = None  # m/V the simulated controller's analog output really has
     # (None: what [acquisition] laser_scale says), so a mis-set scale can be rehearsed

@@ -85,6 +85,7 @@ class Rig:
             self.operator = operator
         self.monitor_inputs: NidaqmxMonitors | ScpiMonitors | None = None
         self.acquisition: ClockedAcquisition | None = None
+        self._idle_read: int | None = None  # samples read while the AI task runs alone (None: it does not)
         try:
             if cfg.kind == "hardware":
                 self.lock = RigLock(list(cfg.instruments))  # before anything is opened: one run per rig
@@ -140,8 +141,30 @@ class Rig:
 
     @property
     def has_monitors(self) -> bool:
-        """Monitors readable on demand (between samples); on a clocked bench they are in the blocks."""
-        return self.acquisition is None and (self.monitor_inputs is not None or self.sim is not None)
+        """Monitors readable on demand (between samples). On a clocked bench they are in the blocks,
+        and readable so only while :meth:`watch_idle` runs the AI task alone (operator prompts)."""
+        if self.acquisition is not None:
+            return self._idle_read is not None
+        return self.monitor_inputs is not None or self.sim is not None
+
+    def watch_idle(self, on: bool) -> None:
+        """A clocked bench between stretches (an operator prompt, the line at 0 V): the AI task runs
+        alone so that the monitors stay watched; its samples are read and judged, not recorded."""
+        acq = self.acquisition
+        if acq is None or on == (self._idle_read is not None):
+            return
+        if on:
+            self.load_clocked(None) if acq.ao_channel is None else (acq.configured or self._configure_for_idle())
+            acq.backend.start()
+            self._idle_read = 0
+        else:
+            self._idle_read = None
+            acq.backend.stop()
+
+    def _configure_for_idle(self) -> bool:
+        self.source.release()
+        self.acquisition.configure()
+        return True
 
     # ---- the dead-man's switch ----
     def heartbeat(self, grace: float = WAIT_GRACE) -> None:
@@ -227,6 +250,13 @@ class Rig:
     def read_monitors(self) -> tuple[float, float]:
         """(output V, current A) from the amplifier's monitors; NaN where the bench has none."""
         self.heartbeat(READ_GRACE)
+        if self._idle_read is not None:  # the AI task alone: every sample since the last read is looked at
+            acq = self.acquisition
+            n = max(1, min(int(acq.backend.acquired) - self._idle_read, acq.block * 10))
+            b = acq.read(n)
+            self._idle_read += n
+            k = int(np.argmax(np.abs(b.current)))  # the worst current since the last look, the latest voltage
+            return float(b.voltage[-1]), float(b.current[k])
         if self.monitor_inputs is not None:
             vm, im = self.monitor_inputs.read()
         elif self.sim is not None:

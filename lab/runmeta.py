@@ -29,7 +29,7 @@ UNITS = {
     "acquisition.rate": "S/s", "acquisition.range": "V", "acquisition.laser_scale": "m/V",
     "acquisition.laser_offset": "m", "acquisition.laser_valid": "V", "acquisition.block": "s", "acquisition.serial_check": "s",
     "sim.leak_resistance": "ohm", "sim.laser_offset": "m", "sim.laser_noise": "m", "sim.monitor_noise": "V",
-    "sim.laser_analog_scale": "m/V",
+    "sim.laser_analog_scale": "m/V", "sim.monitor_bandwidth": "Hz",
 }
 
 

@@ -54,6 +54,7 @@ class SimSettings:
     laser_full_scale: float = 0.04  # m (e.g. LK-G152: ±40 mm)
     laser_baud: int | None = None  # pace the pty at this baud rate (None: as fast as possible)
     monitor_noise: float = 1e-4  # V rms on the monitor outputs
+    monitor_bandwidth: float | None = None  # Hz, first-order, as the DAQ samples the monitors (None: unlimited)
     laser_transport: str = "pty" if os.name == "posix" else "socket"  # the LK-G link: a pty or socket://
     amplifier: TrekSpec = field(default_factory=TrekSpec)
     faults: Faults = field(default_factory=Faults)

@@ -4,7 +4,8 @@
 ``daq_play``) through the same :class:`drivers.daq_source.DaqSource` rules as NI hardware.
 :class:`SimulatedDaq` is the clocked AO + AI backend (drivers.daq.DaqBackend): the AO waveform
 starts with the AI sample clock, and every AI sample is the physics at its clock edge: the
-amplifier's monitors (with noise) and the LK-G3000's analog output (offset, scale, noise, clipped
+amplifier's monitors (with noise, and their bandwidth where ``[sim] monitor_bandwidth`` gives one:
+the Trek's figure is not confirmed here, so none is assumed) and the LK-G3000's analog output (offset, scale, noise, clipped
 at the AI range, quantised to 16 bits over it, at the rail when the reading is invalid or over
 range). It runs on the bench's clock, virtual or real.
 
@@ -121,6 +122,7 @@ class SimulatedDaq:
             self._t0 = b.clock.now()
             self._read = 0
             self._taken: list[tuple[float, float, float]] = []  # (output V, A, displacement m or NaN)
+            self._mon: tuple[float, float] | None = None  # the monitors' filtered state (monitor_bandwidth)
             if self._wave is not None:
                 b.daq_play(self._t0, self.rate, self._wave)
             b.sampler = self
@@ -133,7 +135,14 @@ class SimulatedDaq:
         f, t = b.s.faults, self.next_edge()
         d = b.displacement_now()
         bad = d is None or f.active(f.laser_invalid, t) or f.active(f.laser_over_range, t)
-        self._taken.append((b.output, b.current, math.nan if bad else d))
+        v, i = b.output, b.current
+        bw = getattr(b.s, "monitor_bandwidth", None)
+        if bw:  # the monitors' own first-order bandwidth, sampled at the clock edge
+            a = 1.0 - math.exp(-2.0 * math.pi * bw / self.rate)
+            self._mon = (v, i) if self._mon is None else (self._mon[0] + a * (v - self._mon[0]),
+                                                          self._mon[1] + a * (i - self._mon[1]))
+            v, i = self._mon
+        self._taken.append((v, i, math.nan if bad else d))
 
     def read_ai(self, n: int, timeout: float) -> np.ndarray:
         """n samples per channel at the sample clock; blocks (the clock moves on) until acquired."""
@@ -182,6 +191,7 @@ class SimulatedDaq:
         self.bench.sampler = None
         self.bench.daq_stop()
         self._t0 = None
+        self._wave = None  # a finite AO task has played: the next start plays only what is written anew
 
     def safe_state(self) -> list[str]:
         """Tasks stopped and the line at 0 V (a lost device cannot be told: its line holds)."""

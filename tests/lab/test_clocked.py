@@ -318,3 +318,52 @@ def test_the_serial_reading_cross_checks_the_analog_scale(tmp_path):
     assert c["slope"] == pytest.approx(4.0 / 4.4, rel=2e-3)
     r = subprocess.run([*lab_command(), "inspect", str(tmp_path / "wrong.h5")], capture_output=True, text=True)
     assert r.returncode == 0 and "0.909" in r.stdout and "× serial" in r.stdout
+
+
+class SlowOperator:
+    """Takes ``seconds`` of the bench's clock to move the spot."""
+
+    def __init__(self, rig, seconds):
+        self.rig, self.seconds, self.until = rig, seconds, None
+
+    def ask(self, distance):
+        self.until, self.distance = self.rig.clock.now() + self.seconds, distance
+
+    def answered(self):
+        if self.rig.clock.now() < self.until:
+            return False
+        self.rig.sim.move_laser(self.distance)
+        return True
+
+
+@SOURCES
+def test_the_monitors_stay_watched_during_an_operator_prompt(src, tmp_path):
+    """Between stretches the AI task runs alone: a current spike while the operator works stops the run."""
+    def patch(rig):
+        rig.operator = SlowOperator(rig, 2.0)
+    res, path = execute(tmp_path, RAMP, cfg=clocked(src, overcurrent_at=1.0), patch=patch)
+    assert res.status == "aborted" and res.stop_kind in ("current_trip", "breakdown", "output_lost"), res.reason
+    with h5py.File(path, "r") as f:
+        assert f["samples/time"].size == 0  # it happened in the first prompt, before any stretch was recorded
+    quiet, _ = execute(tmp_path, RAMP, cfg=clocked(src), patch=patch, name="quiet.h5")
+    assert quiet.status == "completed"  # a prompt with nothing wrong passes
+
+
+def test_monitor_bandwidth_smooths_a_step_as_a_first_order_filter():
+    """[sim] monitor_bandwidth: the voltage monitor rises to 1 - 1/e of a step in 1/(2 pi f)."""
+    from drivers.sim.daq_sim import SimulatedDaq
+
+    cfg = clocked()
+    cfg = dataclasses.replace(cfg, sim={**cfg.sim, "monitor_bandwidth": 100.0, "monitor_noise": 0.0})
+    from lab.rig import sim_settings
+    from drivers.sim.bench import SimulatedBench
+
+    with SimulatedBench(sim_settings(cfg, paced=False)) as bench:
+        daq = SimulatedDaq(bench, laser_scale=4e-3)
+        daq.configure("ao0", ["voltage_monitor"], 100_000.0, (-10.0, 10.0))
+        daq.write_ao(np.concatenate([np.full(5000, 1.0), [0.0]]))
+        daq.start()
+        v = daq.read_ai(2000, timeout=10.0)[0] * 1e3  # output volts
+    tau = 1.0 / (2 * np.pi * 100.0)
+    k = int(np.argmax(v > (1 - np.exp(-1)) * 1000.0))
+    assert k / 100_000.0 == pytest.approx(tau, rel=0.05)
