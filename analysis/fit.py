@@ -166,7 +166,8 @@ def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: d
                      res.failure_mode, observed_failure, model_angles(a_fit, V), np.exp(lower), np.exp(upper))
 
 
-def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min) -> tuple[np.ndarray, np.ndarray]:
+def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min, only: int | None = None,
+                       x_scale=None) -> tuple[np.ndarray, np.ndarray]:
     """68 % profile-likelihood interval of each parameter: where min over the others of χ² rises by 1.
 
     The model is nonlinear in the spring rate, so the linearised σ alone under-covers (measured:
@@ -174,8 +175,9 @@ def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min) -> tuple[np.nda
     report.
     """
     n = x_best.size
-    low, up = np.empty(n), np.empty(n)
-    for i in range(n):
+    m = n if only is None else only  # profile the first ``only`` parameters (the rest are nuisances)
+    low, up = np.empty(m), np.empty(m)
+    for i in range(m):
         others = [j for j in range(n) if j != i]
 
         def excess(t: float) -> float:
@@ -190,7 +192,8 @@ def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min) -> tuple[np.nda
                 x[others] = z
                 return resid(x)
             sub = optimize.least_squares(r_sub, x_best[others], bounds=(lo[others], hi[others]), method="trf",
-                                         diff_step=1e-7, xtol=1e-10, ftol=1e-10)
+                                         diff_step=1e-7, xtol=1e-10, ftol=1e-10,
+                                         x_scale=1.0 if x_scale is None else np.asarray(x_scale)[others])
             return float(2 * sub.cost) - chi2_min - 1.0
 
         for sign, store in ((-1, low), (1, up)):

@@ -104,3 +104,32 @@ def angles_from_run(displacement, laser_distance, command, length: float, radius
     sig = angle_sigma(d, x, length, radius, spot.surface, sigma_reading, sigma_distance)
     return AngleSeries(np.where(valid, theta, np.nan), np.where(valid, sig, np.nan), valid,
                        np.isfinite(d) & ~on, zero)
+
+
+def deflection(theta, x, length: float, radius: float, surface: str = "active") -> tuple[np.ndarray, np.ndarray]:
+    """The forward chain's last step: (δ, on_arc) where a beam at distance x from the clamp meets the
+    bent surface, as that surface's displacement from rest (m, positive in the bending direction).
+
+    The inverse of :func:`angle_from_deflection` on the arc. Past the arc's end (``on_arc`` false:
+    the beam would meet the end cap or miss) δ continues along the tip's tangent, so a fit's
+    objective stays continuous; such points are flagged, never trusted.
+    """
+    th = np.asarray(theta, float)
+    x = np.asarray(x, float)
+    th, x = np.broadcast_arrays(th, x)
+    r = radius
+    with np.errstate(divide="ignore", invalid="ignore"):
+        R_in = np.where(np.abs(th) > 1e-12, length / th, np.inf)
+        R = R_in + r
+        rho = R_in if surface == "inactive" else R + r
+        y_rest = -r if surface == "inactive" else r
+        phi = np.arcsin(np.clip(x / rho, -1.0, 1.0))
+        on = (x <= rho) & (phi <= th + 1e-15)
+        y_arc = -R + np.sqrt(np.maximum(rho * rho - x * x, 0.0))
+        # the tip: end of the arc at angle th, and its tangent line beyond
+        xe, ye = rho * np.sin(th), -R + rho * np.cos(th)
+        y_line = ye - np.tan(np.minimum(th, 1.5)) * (x - xe)
+        y = np.where(on, y_arc, y_line)
+        d = np.where(np.abs(th) > 1e-12, y_rest - y, 0.0)
+    on = np.where(np.abs(th) > 1e-12, on, x <= length)
+    return d, on

@@ -7,17 +7,18 @@ Results go into an ``analysis`` group; the raw ``samples`` are never touched.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from analysis.actuator import Actuator
+from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping
 from analysis.fit import FitResult, level_means
 
 from .report import run_angles
-from .runfile import RunFileError, ending, open_run
+from .runfile import RunFileError, bench_resolved, ending, open_run, read_samples, segments
 
 
 @dataclass
@@ -72,4 +73,138 @@ def write_fit(path: str | Path, r: FitResult, pts: FitPoints, sources: list[str]
                                  ("angle_sigma", pts.sigmas, "rad"), ("fitted_angle", r.fitted_angle, "rad")):
             d = h.create_dataset(key, data=np.asarray(data, float))
             d.attrs["units"] = units
+    return name
+
+
+def measurement_points(path: str | Path, settle_fraction: float = 0.5):
+    """(Readings, prior actuator) of a bending run, in measurement space: per level of a staircase the
+    mean raw laser reading of its settled part (its last ``1 - settle_fraction``), with σ from the
+    run's pooled within-level scatter over √n (and, on a DAQ, the analog channel's quantisation);
+    per sample on a continuous ramp. Each point carries its laser position, whose nominal distance and
+    1σ come from the run file's plan. Collapsed samples and the level that broke down are left out."""
+    from analysis.measure_fit import Readings
+
+    with open_run(path) as f:
+        s = read_samples(f)
+        bench = bench_resolved(f, path)
+        stop_kind = ending(f, path).stop_kind
+        kind = str(f.attrs.get("protocol_kind", ""))
+        segs = segments(f)
+        acq = json.loads(f.attrs["acquisition"]) if "acquisition" in f.attrs else {"clock": "software"}
+    if kind != "bending_ramp":
+        raise RunFileError(f"{path}: a {kind or 'unknown'} run; fits need a bending ramp")
+    try:
+        actuator = actuator_from_mapping(bench["actuator"])
+        surface = bench["laser"]["surface"]
+    except (KeyError, TypeError, ActuatorError) as exc:
+        raise RunFileError(f"{path}: bench_resolved lacks a usable actuator or laser surface ({exc})") from None
+    cmd, vm, disp, seg = s["voltage_command"], s["voltage_monitor"], s["displacement"], s["segment"]
+    ok = np.isfinite(disp) & (s["laser_state"] == 0)
+    ok &= ~np.isfinite(vm) | (np.abs(vm - cmd) <= 0.05 * np.abs(cmd) + 50.0)
+    observed = None
+    if stop_kind == "breakdown" and cmd.size:
+        observed = float(cmd[-1])
+        ok &= seg != seg[-1]
+    floor = 0.0
+    if acq.get("clock") == "daq" and bench.get("acquisition"):
+        a = bench["acquisition"]
+        floor = a["laser_scale"] * (a["range"][1] - a["range"][0]) / 2**16 / math.sqrt(12.0)
+    dist_of_seg = {} if segs is None else {i: (float(r["laser_distance"]), float(r["laser_distance_sigma"])
+                                               if "laser_distance_sigma" in r.dtype.names else 0.2e-3)
+                                           for i, r in enumerate(segs)}
+    levels = segs is not None and all(k.decode() == "level" if isinstance(k, bytes) else k == "level"
+                                      for k in segs["kind"])
+    pos_keys: list[tuple[float, float]] = []
+
+    def pos(i: int) -> int:
+        key = dist_of_seg.get(i, (float("nan"), 0.2e-3))
+        if key not in pos_keys:
+            pos_keys.append(key)
+        return pos_keys.index(key)
+    V, R, N, P, resid = [], [], [], [], []
+    if levels:
+        for k in np.unique(seg):
+            idx = np.flatnonzero(seg == k)
+            idx = idx[int(len(idx) * settle_fraction):]
+            vals = disp[idx][ok[idx]]
+            if vals.size < 3 or not np.all(cmd[idx] == cmd[idx][0]):
+                continue
+            V.append(float(cmd[idx][0]))
+            R.append(float(np.mean(vals)))
+            N.append(vals.size)
+            P.append(pos(int(k)))
+            resid.append(vals - vals.mean())
+        if not V:
+            raise RunFileError(f"{path}: no level with enough valid readings")
+        pooled = np.concatenate(resid)
+        noise = float(np.sqrt(np.sum(pooled**2) / max(pooled.size - len(V), 1)))
+        sig = np.sqrt(noise**2 / np.asarray(N) + floor**2)
+    else:  # a continuous ramp: every valid sample is a point; the noise from the 0 V samples
+        base = ok & (np.abs(cmd) < 1.0)
+        if np.count_nonzero(base) < 5:
+            raise RunFileError(f"{path}: too few 0 V readings to estimate the laser's noise")
+        noise = float(np.std(disp[base], ddof=1))
+        idx = np.flatnonzero(ok)
+        V, R = list(cmd[idx]), list(disp[idx])
+        P = [pos(int(seg[i])) for i in idx]
+        sig = np.full(len(V), math.sqrt(noise**2 + floor**2))
+    dists = np.array([d for d, _ in pos_keys])
+    dsig = np.array([e if np.isfinite(e) else 0.2e-3 for _, e in pos_keys])
+    if not np.all(np.isfinite(dists)):
+        raise RunFileError(f"{path}: a level without a laser position in the plan")
+    spec = bench.get("specimen") or {}
+    return Readings(np.asarray(V, float), np.asarray(R, float), sig, np.asarray(P, int), dists, dsig, surface, 1.0,
+                    observed, None, spec.get("active_length"), spec.get("active_length_sigma", 0.5e-3)), actuator
+
+
+def combine_readings(parts: list) -> "object":
+    """Several runs' Readings as one fit's: each run keeps its own laser zero and positions."""
+    from analysis.measure_fit import Readings
+
+    V, R, S, P, D, DS, RUN = [], [], [], [], [], [], []
+    off = 0
+    for j, r in enumerate(parts):
+        V.append(r.volts), R.append(r.reading), S.append(r.sigma), P.append(r.position + off)
+        D.append(r.distances), DS.append(r.distance_sigma), RUN.append(np.full(r.volts.size, j))
+        off += r.distances.size
+    obs = [r.observed_failure for r in parts if r.observed_failure is not None]
+    surfaces = {r.surface for r in parts}
+    if len(surfaces) > 1:
+        raise RunFileError("the runs have the laser on different surfaces; fit them one at a time")
+    lengths = {r.length for r in parts}
+    if len(lengths) > 1:
+        raise RunFileError("the runs record different measured active lengths: fit them one at a time")
+    return Readings(np.concatenate(V), np.concatenate(R), np.concatenate(S), np.concatenate(P), np.concatenate(D),
+                    np.concatenate(DS), parts[0].surface, 1.0, min(obs) if obs else None, np.concatenate(RUN),
+                    parts[0].length, parts[0].length_sigma)
+
+
+def write_measurement_fit(path: str | Path, r, data, sources: list[str]) -> str:
+    """Store a measurement-space fit under analysis/fit_<n> (the raw samples are never touched)."""
+    try:
+        f = h5py.File(path, "r+")
+    except OSError as exc:
+        raise RunFileError(f"{path}: cannot add the analysis ({exc}); an interrupted run file opens read-only: "
+                           "use --no-write") from None
+    with f:
+        g = f.require_group("analysis")
+        name = f"fit_{len(g)}"
+        h = g.create_group(name)
+        h.attrs["result"] = json.dumps(r.to_json_dict())
+        h.attrs["sources"] = json.dumps(sources)
+        h.attrs["space"] = "laser reading"
+        units = {"shear_modulus": "Pa", "spring_rate": "N/m", "spring_bending_stiffness": "N*m^2",
+                 "breakdown_field": "V/m", "film_thickness": "m"}
+        for n, v, sgm, lo, hi in zip(r.names, r.values, r.sigmas, r.lower, r.upper):
+            h.attrs[n] = v
+            h.attrs[f"{n}_sigma"] = sgm
+            h.attrs[f"{n}_lower"] = lo
+            h.attrs[f"{n}_upper"] = hi
+            h.attrs[f"{n}_units"] = units.get(n, "1")
+        ok = np.isfinite(data.reading) & np.isfinite(data.sigma)
+        for key, arr, u in (("voltage", data.volts[ok], "V"), ("reading", data.reading[ok], "m"),
+                            ("reading_sigma", data.sigma[ok], "m"), ("fitted_reading", r.fitted_reading, "m"),
+                            ("position", data.position[ok], "1")):
+            d = h.create_dataset(key, data=np.asarray(arr))
+            d.attrs["units"] = u
     return name

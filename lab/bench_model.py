@@ -174,6 +174,13 @@ class DaqAcquisition(Table):
                 if self.device]
 
 
+class Specimen(Table):
+    """``[specimen]``: what was measured on this actuator, beside the model's inputs."""
+
+    active_length: Positive | None = None  # m, measured (e.g. with calipers) at 0 V
+    active_length_sigma: Annotated[float, Field(gt=0, le=0.01, allow_inf_nan=False)] = 0.5e-3  # m, its 1σ
+
+
 class Sim(Table):
     """The simulated physics ([sim]); its faults ([sim.faults]) are drivers.sim.faults.Faults."""
 
@@ -185,6 +192,8 @@ class Sim(Table):
     laser_offset: Finite = 0.5e-3  # m
     laser_noise: NonNegative = 0.5e-6  # m rms
     monitor_noise: NonNegative = 1e-4  # V rms
+    spot_error: Annotated[float, Field(ge=0, le=0.01, allow_inf_nan=False)] = 0.0  # m rms: the operator's placement
+    truth: dict[str, Any] = Field(default_factory=dict)  # [sim.truth]: the simulated world's actuator (see config)
     monitor_bandwidth: Positive | None = None  # Hz: the monitors' bandwidth as the simulated DAQ samples them
     laser_transport: Literal["pty", "socket"] = "pty" if os.name == "posix" else "socket"  # the LK-G link
     laser_analog_scale: Positive | None = None  # m/V the simulated controller's analog output really has
@@ -200,6 +209,7 @@ class Bench(Table):
     monitors: Annotated[Union[NoMonitors, SimulatedMonitors, NidaqmxMonitors, ScpiMonitors],
                         Field(discriminator="kind")] = NoMonitors(kind="none")
     acquisition: DaqAcquisition | None = None
+    specimen: Specimen = Specimen()
     actuator: dict[str, Any]  # analysis.actuator validates it (its own keys, ranges, consistency)
     sim: Sim | None = None
 

@@ -44,6 +44,7 @@ class BenchConfig:
     arb_max_points: int | None = ARB_MAX_POINTS  # the source's waveform memory (None: it streams)
     instruments: tuple[str, ...] = ()  # what a hardware bench opens: each is locked for the run
     acquisition: dict[str, Any] | None = None  # [acquisition]: hardware-clocked sampling (None: polled)
+    specimen: dict[str, Any] = field(default_factory=dict)  # [specimen]: what was measured on the actuator
 
     def samples(self, plan) -> int:
         """How many samples a run of ``plan`` records on this bench (DAQ clock, or the plan's polls)."""
@@ -65,6 +66,7 @@ class BenchConfig:
             arb_max_points=self.arb_max_points,
             laser_rate=(0.8 * baud / 150.0) if baud else None, laser_full_scale=self.laser.get("full_scale"),
             acquisition_rate=self.acquisition["rate"] if self.acquisition else None,
+            measured_length=self.specimen.get("active_length"),
             actuator=self.actuator, amplifier=self.amplifier)
 
 
@@ -124,12 +126,25 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     except ValueError as exc:
         found.append(str(exc))
     actuator = _actuator(m.actuator, base_dir, found)
+    truth = sim.pop("truth", {}) or {}
+    if truth and actuator is not None:  # the simulated world's own actuator; [actuator] stays the user's prior
+        model = truth.pop("model", "neo-hookean-equilibrium")
+        if model != "neo-hookean-equilibrium":
+            found.append(f"sim.truth.model: {model!r} is not one of 'neo-hookean-equilibrium'")
+        try:
+            from dataclasses import asdict
+
+            sim["truth_actuator"] = check_input(actuator_from_mapping({**asdict(actuator), **truth}))
+            sim["truth"] = {"model": model, **truth}
+        except ActuatorError as exc:
+            found.extend(p.replace("actuator.", "sim.truth.", 1) for p in exc.problems)
     if found:
         raise BenchError(_report(source, found))
     return BenchConfig(name=m.bench.name, kind=m.bench.kind, clock=m.bench.clock if not hw else "real",
                        amplifier=spec, limit_voltage=a.limit_voltage, source=src, laser=laser,
                        monitors=monitors, actuator=actuator, sim=sim, faults=faults, text=text, path=source,
-                       arb_max_points=m.source.arb_max_points, instruments=locks, acquisition=acq)
+                       arb_max_points=m.source.arb_max_points, instruments=locks, acquisition=acq,
+                       specimen=m.specimen.model_dump())
 
 
 def _actuator(act: dict, base_dir: Path | None, found: list[str]) -> Actuator | None:

@@ -44,6 +44,7 @@ class BenchLimits:
     actuator: Actuator | None
     amplifier: TrekSpec  # the current policy: drivers.trek.TrekAmplifier.check_waveform
     acquisition_rate: float | None = None  # S/s of a hardware-clocked acquisition (None: the laser is polled)
+    measured_length: float | None = None  # m: the actuator's active length as measured ([specimen])
 
 
 def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tuple[list[Segment], list[str]]:
@@ -98,10 +99,13 @@ def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tupl
         c = float(capacitance(a, max(res.failure.lam, res.lambda_1i)))
         _check_currents(segs, c, limits, problems)
         if p.kind == "bending_ramp":
+            length = limits.measured_length or res.length  # the measured length, where there is one
+            what = "measured length" if limits.measured_length else "length the model predicts"
             for i, m in enumerate(p.laser_positions):
-                if m.distance > res.length:
+                if m.distance > length:
                     problems.append(f"laser_positions[{i}].distance: {m.distance * 1e3:.4g} mm is beyond the "
-                                    f"actuator's length {res.length * 1e3:.4g} mm")
+                                    f"actuator's {what}, {length * 1e3:.4g} mm" + ("" if limits.measured_length else
+                                    " (give [specimen] active_length if it was measured)"))
         if peak >= res.failure.voltage and res.failure.voltage > 0:
             warnings.append(f"the model predicts failure ({res.failure_mode}) at {res.failure.voltage / 1e3:.4g} kV, "
                             f"below the protocol's peak {peak / 1e3:.4g} kV: the run is expected to end there")

@@ -55,7 +55,8 @@ def sim_settings(cfg: BenchConfig, paced: bool):
     """The simulated physics a simulated bench file describes (``paced``: the laser link at its baud rate)."""
     from drivers.sim.bench import SimSettings  # simulators are imported only for a simulated bench
 
-    return SimSettings(actuator=cfg.actuator, amplifier=cfg.amplifier, faults=cfg.faults,
+    return SimSettings(actuator=cfg.sim.get("truth_actuator") or cfg.actuator, amplifier=cfg.amplifier,
+                       faults=cfg.faults,
                        laser_surface=cfg.laser["surface"], laser_full_scale=cfg.laser["full_scale"],
                        laser_baud=cfg.laser.get("baud") if paced else None,
                        **{k: v for k, v in cfg.sim.items() if k in SimSettings.__dataclass_fields__})

@@ -29,7 +29,7 @@ UNITS = {
     "acquisition.rate": "S/s", "acquisition.range": "V", "acquisition.laser_scale": "m/V",
     "acquisition.laser_offset": "m", "acquisition.laser_valid": "V", "acquisition.block": "s", "acquisition.serial_check": "s",
     "sim.leak_resistance": "ohm", "sim.laser_offset": "m", "sim.laser_noise": "m", "sim.monitor_noise": "V",
-    "sim.laser_analog_scale": "m/V", "sim.monitor_bandwidth": "Hz",
+    "specimen.active_length": "m", "specimen.active_length_sigma": "m", "sim.laser_analog_scale": "m/V", "sim.spot_error": "m", "sim.monitor_bandwidth": "Hz",
 }
 
 
@@ -48,8 +48,9 @@ def resolved_bench(cfg: BenchConfig) -> dict:
     act = {k: v for k, v in asdict(cfg.actuator).items() if v is not None}
     return {"name": cfg.name, "kind": cfg.kind, "clock": cfg.clock, "amplifier": asdict(cfg.amplifier),
             "limit_voltage": cfg.limit_voltage, "source": dict(cfg.source), "laser": dict(cfg.laser),
-            "monitors": dict(cfg.monitors), "acquisition": dict(cfg.acquisition) if cfg.acquisition else None,
-            "sim": dict(cfg.sim) if cfg.kind == "simulated" else None,
+            "monitors": dict(cfg.monitors), "specimen": dict(cfg.specimen), "acquisition": dict(cfg.acquisition) if cfg.acquisition else None,
+            "sim": ({k: v for k, v in cfg.sim.items() if k != "truth_actuator"}
+                    if cfg.kind == "simulated" else None),
             "faults": asdict(cfg.faults) if cfg.kind == "simulated" else None, "actuator": act, "units": UNITS}
 
 
@@ -82,6 +83,7 @@ def segments_table(plan: list[Segment]) -> np.ndarray:
     for i, s in enumerate(plan):
         rows[i] = (s.kind.encode(), s.label.encode("utf-8")[:48], start, s.duration, s.level, s.peak, s.freq, s.low,
                    s.high, s.cycles, s.ramp, np.nan if s.laser_distance is None else s.laser_distance,
-                   int(s.move_laser), s.sample_times.size)
+                   int(s.move_laser), np.nan if s.laser_distance_sigma is None else s.laser_distance_sigma,
+                   s.sample_times.size)
         start += s.duration
     return rows

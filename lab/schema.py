@@ -85,6 +85,7 @@ SEGMENTS: tuple[Field, ...] = (
     Field("ramp", "s", "f8", "sine segments: the ramp from and to 0 V around a raised low level"),
     Field("laser_distance", "m", "f8", "the spot's planned distance from the clamp (NaN if none)"),
     Field("move_laser", "1", "i1", "1 if the operator moves the spot before the segment"),
+    Field("laser_distance_sigma", "m", "f8", "1σ of the spot's distance (the protocol's distance_sigma; NaN if none)"),
     Field("samples", "1", "i8", "planned samples"),
 )
 
@@ -151,9 +152,12 @@ def markdown() -> str:
             "analog one, a cross-check of `acquisition.laser_scale`; empty on a polled run)", ""]
     out += table(LASER_SERIAL, "dataset")
     out += ["", "## Group `analysis` (written by `lab fit`, never altering `samples`)", "",
-            "One subgroup per fit (`analysis/fit_<n>`), with attributes for the free parameters, their",
-            "uncertainties, the correlation matrix, goodness of fit and the predicted failure, and",
-            "datasets `voltage` (V), `angle` (rad), `angle_sigma` (rad), `fitted_angle` (rad).", ""]
+            "One subgroup per fit (`analysis/fit_<n>`), fitted in measurement space (`space`: laser reading):",
+            "attributes `<name>`, `<name>_sigma`, `<name>_lower`/`_upper` (68 % profile interval) and",
+            "`<name>_units` per free parameter, `result` (JSON: parameters, nuisance parameters with their",
+            "priors, censoring, correlation, goodness of fit, predicted failure), `sources`; datasets",
+            "`voltage` (V), `reading` (m), `reading_sigma` (m), `fitted_reading` (m), `position` (laser position",
+            "index of each point).", ""]
     return "\n".join(out)
 
 

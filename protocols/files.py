@@ -70,6 +70,7 @@ Ramp = Annotated[Union[Annotated[Staircase, Tag("staircase")], Annotated[Continu
 class LaserPosition(Table):
     from_voltage: NonNegative  # V: from this level on, the spot is at ``distance``
     distance: Positive  # m from the clamp
+    distance_sigma: Annotated[float, Field(gt=0, le=0.01, allow_inf_nan=False)] = 0.2e-3  # m: how well it is known
 
 
 class RampFile(Table):

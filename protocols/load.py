@@ -26,8 +26,11 @@ class ProtocolError(InputError):
     """A malformed protocol; ``problems`` lists every one found."""
 
     def __init__(self, source: str, problems: list[str]):
-        self.problems = problems
+        self.source, self.problems = source, problems
         super().__init__(f"{source}: {len(problems)} problem(s):\n  " + "\n  ".join(problems))
+
+    def __reduce__(self):  # picklable (worker processes report it whole)
+        return (type(self), (self.source, self.problems))
 
 
 def _checks(f: RampFile | DriveFile | HoldFile) -> list[str]:
@@ -87,7 +90,8 @@ def _build(f: RampFile | DriveFile | HoldFile) -> Protocol:
         r = f.ramp
         kw = r.model_dump(exclude={"mode"})
         return BendingRamp(name=name, mode=r.mode, stop=f.stop, **kw,
-                           laser_positions=tuple(LaserMove(m.from_voltage, m.distance) for m in f.laser_positions))
+                           laser_positions=tuple(LaserMove(m.from_voltage, m.distance, m.distance_sigma)
+                                                 for m in f.laser_positions))
     if isinstance(f, DriveFile):
         return SinusoidDrive(name=name, stop=f.stop, **{**f.drive.model_dump(), "frequencies": tuple(f.drive.frequencies)})
     return StepHold(name=name, stop=f.stop, **{**f.hold.model_dump(), "voltages": tuple(f.hold.voltages)})

@@ -16,6 +16,7 @@ class LaserMove:
 
     from_voltage: float
     distance: float
+    distance_sigma: float = 0.2e-3  # m, 1σ of where the spot really is (a fit's prior)
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ class Segment:
     cycles: int = 0  # (sine)
     ramp: float = 0.0  # s (sine): 0 V to the low level before the cycles, and back after them
     laser_distance: float | None = None  # m, where the spot is during this segment
+    laser_distance_sigma: float | None = None  # m, 1σ of that distance (the protocol's distance_sigma)
     move_laser: bool = False  # the operator moves the spot to laser_distance before this segment
 
     def command(self, t: np.ndarray | float) -> np.ndarray:
@@ -84,16 +85,19 @@ def _times(duration: float, rate: float, start: float = 0.0) -> np.ndarray:
 def _ramp(p: BendingRamp) -> list[Segment]:
     moves = list(p.laser_positions)
     segs = [Segment("level", p.baseline, _times(p.baseline, BASELINE_RATE), "baseline 0 V", 0.0,
-                    laser_distance=moves[0].distance if moves else None, move_laser=bool(moves))]
+                    laser_distance=moves[0].distance if moves else None, move_laser=bool(moves),
+                    laser_distance_sigma=moves[0].distance_sigma if moves else None)]
     dist = moves[0].distance if moves else None
+    dsig = moves[0].distance_sigma if moves else None
     if p.mode == "staircase":
         nxt = 1
         for v in p.levels():
             move = False
             while nxt < len(moves) and v >= moves[nxt].from_voltage - 1e-9:
-                dist, move, nxt = moves[nxt].distance, True, nxt + 1
+                dist, dsig, move, nxt = moves[nxt].distance, moves[nxt].distance_sigma, True, nxt + 1
             segs.append(Segment("level", p.dwell, (np.arange(p.samples_per_step) + 1) * p.dwell / p.samples_per_step,
-                                f"{v / 1e3:.4g} kV", v, laser_distance=dist, move_laser=move))
+                                f"{v / 1e3:.4g} kV", v, laser_distance=dist, move_laser=move,
+                                laser_distance_sigma=dsig))
         return segs
     ramp_time = (p.stop_voltage - p.start_voltage) / p.rate
     fall = max(0.01, p.stop_voltage / 1e6)  # back to 0 V at 1 kV/ms
@@ -104,7 +108,7 @@ def _ramp(p: BendingRamp) -> list[Segment]:
                     p.stop_voltage * np.clip(1 - (t - ramp_time) / fall, 0, 1))
     wave[0] = wave[-1] = 0.0
     segs.append(Segment("waveform", t[-1], _times(ramp_time, p.sample_rate), "continuous ramp",
-                        wave_rate=rate, wave=wave, laser_distance=dist))
+                        wave_rate=rate, wave=wave, laser_distance=dist, laser_distance_sigma=dsig))
     return segs
 
 

@@ -54,6 +54,7 @@ class SimSettings:
     laser_full_scale: float = 0.04  # m (e.g. LK-G152: ±40 mm)
     laser_baud: int | None = None  # pace the pty at this baud rate (None: as fast as possible)
     monitor_noise: float = 1e-4  # V rms on the monitor outputs
+    spot_error: float = 0.0  # m rms: where the operator really puts the spot, about where asked
     monitor_bandwidth: float | None = None  # Hz, first-order, as the DAQ samples the monitors (None: unlimited)
     laser_transport: str = "pty" if os.name == "posix" else "socket"  # the LK-G link: a pty or socket://
     amplifier: TrekSpec = field(default_factory=TrekSpec)
@@ -132,7 +133,8 @@ class SimulatedBench:
         """The operator moves the spot to ``distance`` (m) from the clamp."""
         with self._lock:
             self.advance()
-            self.laser_distance = float(distance)
+            err = self.s.spot_error
+            self.laser_distance = float(distance) + (self.rng.gauss(0.0, err) if err > 0 else 0.0)  # the hand's error
 
     # ---- the source the amplifier sees ----
     def source_voltage(self, t: float) -> float:

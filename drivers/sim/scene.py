@@ -14,10 +14,9 @@ at low voltage), clamped outside 10-20 Hz. Left out: the mechanics of friction a
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from analysis.geometry import deflection
 from analysis.actuator import Actuator
 from analysis.curve import analyse
 
@@ -48,22 +47,10 @@ class BendingScene:
         """Where the beam at distance x from the clamp meets the surface, as the displacement of
         that surface point from its rest position (m, positive in the bending direction); None if
         the beam misses the actuator (past the tip)."""
-        r, La = self.actuator.spring_outer_radius, self.length
         if x < 0:
             return None
-        if abs(theta) < 1e-12:
-            return 0.0 if x <= La else None
-        R_in = La / theta  # the inactive (concave) side keeps its length La
-        R = R_in + r  # axis radius
-        rho = R_in if surface == "inactive" else R + r
-        if x > rho:
-            return None
-        phi = math.asin(x / rho)
-        if phi > theta:  # the arc ends before reaching the beam
-            return None
-        y = -R + math.sqrt(rho * rho - x * x)  # surface point in the clamp frame (bending toward -y)
-        y_rest = -r if surface == "inactive" else r
-        return y_rest - y
+        d, on = deflection(theta, x, self.length, self.actuator.spring_outer_radius, surface)
+        return float(d) if bool(on) else None
 
 
 class CrawlerScene:

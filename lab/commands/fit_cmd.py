@@ -19,48 +19,79 @@ def add_parser(sub) -> None:
                    help="comma-separated parameters to fit (default: shear_modulus,spring_rate)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-write", action="store_true", help="do not add the result to the run files")
-    p.add_argument("--figure", help="figure path (default: next to the first file, .fit.png)")
+    p.add_argument("--figure", help="figure path, or a folder for it (default: next to the first file, .fit.png)")
+    p.add_argument("--no-profile", action="store_true", help="skip the profile-likelihood intervals (faster)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     # imported here, not with the module: `lab model` need not load matplotlib and SciPy
-    from analysis.figures import (
-        fit_figure,
-    )
-    from analysis.fit import fit_angles
+    from analysis.figures import fit_figure
+    from analysis.geometry import angle_from_deflection
+    from analysis.measure_fit import fit_readings
 
-    from ..analysis_io import fit_points, write_fit
+    from ..analysis_io import combine_readings, measurement_points, write_measurement_fit
+    from ..runfile import RunFileError
 
     free = [x.strip() for x in args.free.split(",") if x.strip()]
-    pts = [fit_points(f) for f in args.files]
-    V = np.concatenate([p.volts for p in pts])
-    y = np.concatenate([p.angles for p in pts])
-    s = np.concatenate([p.sigmas for p in pts])
-    obs = [p.observed_failure for p in pts if p.observed_failure is not None]
-    res = fit_angles(pts[0].actuator, V, y, s, free, observed_failure=min(obs) if obs else None)
+    files = [str(Path(f).resolve()) for f in args.files]
+    if len(set(files)) != len(files):
+        raise RunFileError("a run file is given twice: each run counts once")
+    parts = [measurement_points(f) for f in args.files]
+    priors = {p[1] for p in parts}
+    if len(priors) > 1:
+        raise RunFileError("the runs were made with different actuators in their bench files; fit them one at a "
+                           "time (a joint fit needs one actuator)")
+    prior = parts[0][1]
+    data = combine_readings([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
+    res = fit_readings(prior, data, free, profile=not args.no_profile)
+    # the readings as angles, through the fitted geometry (zero, spot distances, La), for the figure
+    zeros = np.array([v["value"] for k, v in res.nuisance.items() if k.startswith("laser_zero")])
+    xs = np.array([v["value"] for k, v in res.nuisance.items() if k.startswith("spot_distance")])
+    run = np.zeros(data.volts.size, int) if data.run is None else data.run
+    ok = np.isfinite(data.reading) & np.isfinite(data.sigma)
+    V, rd, sg, pos, run = data.volts[ok], data.reading[ok], data.sigma[ok], data.position[ok], run[ok]
+    from analysis.curve import analyse
+
+    La, r = analyse(res.actuator).length, res.actuator.spring_outer_radius
+    ang = angle_from_deflection(rd - zeros[run], xs[pos], La, r, data.surface)
+    ang_hi = angle_from_deflection(rd - zeros[run] + sg, xs[pos], La, r, data.surface)
     fig = Path(args.figure) if args.figure else Path(args.files[0]).with_suffix(".fit.png")
+    if fig.exists() or (fig.suffix == "" and fig.is_dir()):
+        fig = fig / (Path(args.files[0]).stem + ".fit.png") if fig.is_dir() else fig
     title = ", ".join(f"{n} = {v / UNITS.get(n, (1, ''))[0]:.4g} ± {e / UNITS.get(n, (1, ''))[0]:.2g} "
                       f"{UNITS.get(n, (1, ''))[1]}" for n, v, e in zip(res.names, res.values, res.sigmas))
-    samples = (np.concatenate([p.samples[0] for p in pts]), np.concatenate([p.samples[1] for p in pts]))
-    fit_figure(fig, V, y, s, res.actuator, title, samples, res.observed_failure_voltage)
-    groups = [] if args.no_write else [write_fit(f, res, p, list(args.files)) for f, p in zip(args.files, pts)]
+    if not res.success:
+        title = "MISFIT: " + title
+    fit_figure(fig, V, ang, np.abs(ang_hi - ang), res.actuator, title, None, res.observed_failure_voltage)
+    groups = [] if args.no_write else [write_measurement_fit(f, res, data, list(args.files)) for f in args.files]
     if args.json:
         doc = res.to_json_dict()
         doc.update(figure=str(fig), written=groups)
         print(json.dumps(doc))
         return 0
-    print(f"fit of {res.n_points} points from {len(args.files)} run(s): {res.message}")
+    print(f"fit of {res.n_points} laser readings from {len(args.files)} run(s), in measurement space: {res.message}")
     for n, v, e, lo, hi in zip(res.names, res.values, res.sigmas, res.lower, res.upper):
         k, u = UNITS.get(n, (1.0, ""))
         print(f"  {n:24s} {v / k:12.5g} ± {e / k:.3g} {u}   (68 % profile interval {lo / k:.5g} to {hi / k:.5g})")
     if len(res.names) > 1:
         print("  correlation: " + np.array2string(res.correlation, precision=3).replace("\n", "\n               "))
-    print(f"  chi2/dof = {res.chi2:.4g}/{res.dof} = {res.reduced_chi2:.3g}  (p = {res.p_value:.3g})")
+    for n, v in res.nuisance.items():
+        prior_s = (f" (prior {v['prior']['value'] * 1e3:.4g} ± {v['prior']['sigma'] * 1e3:.2g} mm)"
+                   if v.get("prior") else "")
+        sig = f" ± {v['sigma'] * 1e6:.3g} µm" if v.get("sigma") is not None else ""
+        print(f"  nuisance {n:15s} {v['value'] * 1e3:.5g} mm{sig}{prior_s}")
+    c = res.censored
+    print(f"  censoring: film intact up to {c['intact_levels_up_to'] / 1e3:.4g} kV (a lower bound on failure); "
+          f"{c['levels_above_model_failure']} level(s) above the model's failure voltage")
+    print(f"  chi2/dof = {res.chi2:.4g}/{res.dof} = {res.reduced_chi2:.3g}  (p = {res.p_value:.3g})"
+          + ("" if res.success else "  <- MISFIT: do not quote these σ"))
+    if res.off_arc:
+        print(f"  warning: {res.off_arc} reading(s) where the fitted spot lies past the arc's end (end cap or miss)")
     print(f"  predicted failure: {res.predicted_failure_mode} at {res.predicted_failure_voltage / 1e3:.4g} "
           f"± {res.predicted_failure_sigma / 1e3:.2g} kV" + (f"; observed breakdown at "
           f"{res.observed_failure_voltage / 1e3:.4g} kV" if res.observed_failure_voltage is not None else ""))
     print(f"  figure: {fig}")
     if groups:
         print(f"  written to: {', '.join(f'{f}:/analysis/{g}' for f, g in zip(args.files, groups))}")
-    return 0
+    return 0 if res.success else 1

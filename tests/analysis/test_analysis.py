@@ -143,7 +143,8 @@ def test_closed_loop_fit_recovers_known_parameters(ramp_file, tmp_path):
     with h5py.File(f, "r") as h:
         g = h["analysis"][doc["written"][0]]
         assert g.attrs["shear_modulus"] == pytest.approx(mu["value"])
-        assert g["fitted_angle"].attrs["units"] == "rad"
+        assert g["fitted_reading"].attrs["units"] == "m" and g.attrs["shear_modulus_units"] == "Pa"
+        assert g.attrs["shear_modulus_lower"] < mu["value"] < g.attrs["shear_modulus_upper"]
         assert h["samples"]["displacement"].shape[0] > 0  # raw samples untouched
     with h5py.File(ramp_file, "r") as a, h5py.File(f, "r") as b:
         assert np.array_equal(a["samples"]["displacement"][:], b["samples"]["displacement"][:], equal_nan=True)

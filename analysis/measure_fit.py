@@ -1,0 +1,272 @@
+"""The model fitted in measurement space: parameters → angle → bent surface → laser reading.
+
+What the laser measured is compared with what the model says it should have read, so the active
+length La and everything geometric follow the parameters being fitted (the prior actuator only
+starts the search). Nuisance parameters are fitted beside them, not hidden as constants:
+
+- the laser's zero ``z`` (the reading at rest), one per run, constrained by the 0 V readings as
+  any other point: its error is common to every level, and the covariance carries it;
+- the spot's distance from the clamp at each laser position, with its measured uncertainty as a
+  Gaussian prior (the protocol's ``distance_sigma``).
+
+Failure is censored data: a level where the film held says only "the failure voltage is above this
+level"; such a level above the model's failure voltage costs a hinge penalty (on a 3 % scale: breakdown
+scatters about the model's prediction) and is compared at the model's failure angle, so the objective stays continuous. The observed breakdown is reported, not
+fitted (it is stochastic about the model's failure).
+
+Global before local: a grid over the free parameters in log space (±1.3 decades about the start,
+the zero solved in closed form at each node), then least squares from the best nodes. A fit whose
+χ² is improbable (p < 0.001) is reported as a misfit (``success`` false), never as a tiny σ; a
+degeneracy is diagnosed from the Jacobian at the solution.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, stats
+
+from .actuator import Actuator, ActuatorError
+from .curve import analyse
+from .fit import DEFAULT_BOUNDS, FITTABLE, FitError, _finite, _profile_intervals
+from .geometry import deflection
+
+HINGE = 0.03  # relative voltage scale of the censoring penalty: breakdown scatters by a few % about the model
+GRID_SPAN = 1.3  # decades either side of the start
+MISFIT_P = 1e-3
+
+
+@dataclass
+class Readings:
+    """What a fit needs of a run, in measurement space (SI)."""
+
+    volts: np.ndarray  # V per point (0 V points pin the zero)
+    reading: np.ndarray  # m: mean laser reading per point (not zeroed)
+    sigma: np.ndarray  # m: its 1σ
+    position: np.ndarray  # int: which laser position each point was taken at
+    distances: np.ndarray  # m: nominal spot distance of each position
+    distance_sigma: np.ndarray  # m: their 1σ (the prior)
+    surface: str = "active"
+    sign: float = 1.0
+    observed_failure: float | None = None  # V: where the film broke down, if it did
+    run: np.ndarray | None = None  # int per point: which run (each has its own laser zero); None: one run
+    length: float | None = None  # m: the active length as measured at 0 V (a prior on the model's La)
+    length_sigma: float = 0.5e-3  # m
+
+
+@dataclass
+class MeasurementFit:
+    names: list[str]
+    values: np.ndarray
+    sigmas: np.ndarray
+    correlation: np.ndarray
+    nuisance: dict  # name -> {"value", "sigma", "units", "prior"}
+    chi2: float
+    dof: int
+    p_value: float
+    n_points: int
+    success: bool
+    message: str
+    actuator: Actuator
+    predicted_failure_voltage: float
+    predicted_failure_sigma: float
+    predicted_failure_mode: str
+    censored: dict  # what the censoring used
+    observed_failure_voltage: float | None = None
+    fitted_reading: np.ndarray = field(default_factory=lambda: np.empty(0))
+    off_arc: int = 0  # points whose model spot is past the arc's end (end cap or miss)
+    starts: int = 0  # grid nodes polished
+    lower: np.ndarray = field(default_factory=lambda: np.empty(0))  # profile-likelihood 68 % interval
+    upper: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    @property
+    def reduced_chi2(self) -> float:
+        return self.chi2 / self.dof if self.dof > 0 else math.nan
+
+    def to_json_dict(self) -> dict:
+        return _finite({
+            "parameters": {n: {"value": float(v), "sigma": float(s), "lower": float(lo), "upper": float(hi)}
+                           for n, v, s, lo, hi in zip(self.names, self.values, self.sigmas, self.lower, self.upper)},
+            "nuisance": self.nuisance, "correlation": self.correlation.tolist(),
+            "chi2": self.chi2, "dof": self.dof, "reduced_chi2": self.reduced_chi2, "p_value": self.p_value,
+            "n_points": self.n_points, "success": self.success, "message": self.message,
+            "predicted_failure": {"voltage": self.predicted_failure_voltage, "sigma": self.predicted_failure_sigma,
+                                  "mode": self.predicted_failure_mode},
+            "observed_failure_voltage": self.observed_failure_voltage, "censoring": self.censored,
+            "off_arc_points": self.off_arc, "space": "laser reading (m)", "starts": self.starts,
+        })
+
+
+class _Model:
+    def __init__(self, base: Actuator, free: list[str], data: Readings):
+        self.base, self.free, self.d = base, free, data
+        self.n_free, self.n_pos = len(free), data.distances.size
+        self.V = np.asarray(data.volts, float)
+        self.run = np.zeros(self.V.size, dtype=int) if data.run is None else np.asarray(data.run, int)
+        self.n_zero = int(self.run.max()) + 1 if self.run.size else 1
+
+    def actuator(self, logp: np.ndarray) -> Actuator:
+        return self.base.with_(**{n: float(np.exp(x)) for n, x in zip(self.free, logp)})
+
+    def predict(self, p: np.ndarray):
+        """(model readings, hinge residuals, off-arc mask, analysis) for the full parameter vector."""
+        a = self.actuator(p[:self.n_free])
+        z = p[self.n_free:self.n_free + self.n_zero][self.run]
+        x = p[self.n_free + self.n_zero:][self.d.position]
+        res = analyse(a, self.V)
+        vf = res.failure.voltage
+        theta = np.where(np.isfinite(res.angle), res.angle, res.failure.angle)
+        defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
+        above = self.V > vf
+        hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
+        return z + self.d.sign * defl, hinge, ~on & (theta > 0), res
+
+    def residuals(self, p: np.ndarray) -> np.ndarray:
+        try:
+            m, hinge, _, _ = self.predict(p)
+        except ActuatorError:
+            return np.full(self.V.size * 2 + self.n_pos + (self.d.length is not None), 1e6)
+        prior = (p[self.n_free + self.n_zero:] - self.d.distances) / self.d.distance_sigma
+        extra = [] if self.d.length is None else [(self._length0(p) - self.d.length) / self.d.length_sigma]
+        out = np.concatenate([(m - self.d.reading) / self.d.sigma, hinge, prior, extra])
+        return np.where(np.isfinite(out), out, 1e6)
+
+    def _length0(self, p: np.ndarray) -> float:
+        return analyse(self.actuator(p[:self.n_free])).length
+
+    def best_zero(self, logp: np.ndarray) -> tuple[np.ndarray, float]:
+        """Each run's zero in closed form at nominal distances, and the χ² there (the grid's objective)."""
+        p = np.concatenate([logp, np.zeros(self.n_zero), self.d.distances])
+        try:
+            m, hinge, _, _ = self.predict(p)
+        except ActuatorError:
+            return np.zeros(self.n_zero), math.inf
+        w = 1.0 / self.d.sigma**2
+        z = np.array([np.sum((w * (self.d.reading - m))[self.run == j]) / max(np.sum(w[self.run == j]), 1e-300)
+                      for j in range(self.n_zero)])
+        r = (m + z[self.run] - self.d.reading) / self.d.sigma
+        chi2 = float(np.sum(r**2) + np.sum(hinge**2))
+        return z, chi2 if math.isfinite(chi2) else math.inf
+
+
+def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict | None = None,
+                 grid: int = 9, profile: bool = True) -> MeasurementFit:
+    """Fit the ``free`` parameters of ``base`` (the prior) to laser readings, with nuisance parameters."""
+    for n in free:
+        if n not in FITTABLE:
+            raise FitError(f"--free: {n!r} cannot be fitted (one of {', '.join(FITTABLE)})")
+    if len(set(free)) != len(free) or not free:
+        raise FitError("--free: give one or more distinct parameters")
+    ok = np.isfinite(data.volts) & np.isfinite(data.reading) & np.isfinite(data.sigma) & (data.sigma > 0)
+    data = Readings(data.volts[ok], data.reading[ok], data.sigma[ok], data.position[ok], data.distances,
+                    data.distance_sigma, data.surface, data.sign, data.observed_failure,
+                    None if data.run is None else np.asarray(data.run)[ok], data.length, data.length_sigma)
+    n_on = int(np.count_nonzero(data.volts > 0))
+    if n_on < len(free) + 1:
+        raise FitError(f"too few valid points above 0 V: {n_on} for {len(free)} free parameter(s)")
+    model = _Model(base, free, data)
+    for j in range(model.n_zero):
+        if not np.any((data.volts == 0) & (model.run == j)):
+            raise FitError("no 0 V readings" + (f" in run {j}" if model.n_zero > 1 else "") +
+                           ": the laser's zero cannot be fitted")
+    bnds = {**DEFAULT_BOUNDS, **(bounds or {})}
+    lo_p = np.log([bnds[n][0] for n in free])
+    hi_p = np.log([bnds[n][1] for n in free])
+    start = []
+    for n, lo_, hi_ in zip(free, lo_p, hi_p):
+        v = getattr(base, n)
+        v = (base.k if n == "spring_rate" else base.B0) if v is None else v
+        start.append(float(np.clip(math.log(v), lo_ + 1e-4, hi_ - 1e-4)))
+    start = np.array(start)
+    # ---- global: a grid in log space, the zero in closed form at each node ----
+    axis = np.linspace(-GRID_SPAN, GRID_SPAN, grid) * math.log(10.0)
+    nodes = []
+    for offs in itertools.product(axis, repeat=len(free)):
+        logp = np.clip(start + np.array(offs), lo_p + 1e-4, hi_p - 1e-4)
+        z, chi2 = model.best_zero(logp)
+        nodes.append((chi2, logp, z))
+    nodes.sort(key=lambda t: t[0])
+    picks = [nd for nd in nodes[:3] if math.isfinite(nd[0])] or [(math.inf, start, np.zeros(model.n_zero))]
+    # ---- local: least squares from the best nodes, over parameters and nuisances ----
+    span = 10.0 * data.distance_sigma  # a spot 10σ from where it was put is a blunder, not a nuisance
+    nz = model.n_zero
+    lo = np.concatenate([lo_p, np.full(nz, -np.inf), data.distances - span])
+    hi = np.concatenate([hi_p, np.full(nz, np.inf), data.distances + span])
+    xs = np.concatenate([np.ones(len(free)), np.full(nz, 1e-4), np.full(data.distances.size, 1e-3)])
+    best = None
+    n_phys = len(free) + nz
+    for _, logp, z in picks:
+        # first the parameters and zeros with the spots where they were put, then everything together
+        def first(q):
+            return model.residuals(np.concatenate([q, data.distances]))
+        pre = optimize.least_squares(first, np.concatenate([logp, z]), bounds=(lo[:n_phys], hi[:n_phys]),
+                                     method="trf", x_scale=xs[:n_phys], diff_step=1e-8, xtol=1e-10, ftol=1e-10,
+                                     max_nfev=100 * n_phys)
+        x0 = np.concatenate([pre.x, data.distances])
+        sol = optimize.least_squares(model.residuals, x0, bounds=(lo, hi), method="trf", x_scale=xs,
+                                     diff_step=1e-8, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * x0.size)
+        if best is None or sol.cost < best.cost:
+            best = sol
+    sol = best
+    J = sol.jac
+    sv = np.linalg.svd(J, compute_uv=False)
+    if sv[-1] <= 1e-9 * sv[0]:
+        raise FitError(f"the data cannot separate {', '.join(free)} (with the laser's zero and spot distances "
+                       f"beside them): the Jacobian at the solution is singular (condition number "
+                       f"{sv[0] / max(sv[-1], 1e-300):.2g}); fix one of them")
+    cov = np.linalg.inv(J.T @ J)
+    k = len(free)
+    vals = np.exp(sol.x[:k])
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    sig = vals * sd[:k]
+    corr = cov[:k, :k] / np.outer(np.maximum(sd[:k], 1e-300), np.maximum(sd[:k], 1e-300))
+    m, hinge, off, res = model.predict(sol.x)
+    chi2 = float(np.sum(sol.fun**2))
+    dof = int(data.volts.size - k - nz + (data.length is not None))  # a distance prior: a residual and a
+    # parameter each; the measured length: a residual
+    p = float(stats.chi2.sf(chi2, dof)) if dof > 0 else math.nan
+    a_fit = model.actuator(sol.x[:k])
+    grad = np.zeros(sol.x.size)
+    for i in range(k):
+        h = 1e-6
+        xp, xm = sol.x.copy(), sol.x.copy()
+        xp[i] += h
+        xm[i] -= h
+        try:
+            grad[i] = (analyse(model.actuator(xp[:k])).failure.voltage
+                       - analyse(model.actuator(xm[:k])).failure.voltage) / (2 * h)
+        except ActuatorError:
+            grad[i] = math.nan
+    vf_sigma = float(np.sqrt(max(grad @ cov @ grad, 0.0)))
+    if profile:
+        lower, upper = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
+                                          x_scale=xs)
+    else:
+        lower, upper = sol.x[:k] - sd[:k], sol.x[:k] + sd[:k]
+    nuisance = {(f"laser_zero_{j}" if nz > 1 else "laser_zero"): {"value": float(sol.x[k + j]), "sigma": float(sd[k + j]),
+                                                                  "units": "m", "prior": None} for j in range(nz)}
+    for j, (x_nom, xs) in enumerate(zip(data.distances, data.distance_sigma)):
+        nuisance[f"spot_distance_{j}"] = {"value": float(sol.x[k + nz + j]), "sigma": float(sd[k + nz + j]),
+                                          "units": "m", "prior": {"value": float(x_nom), "sigma": float(xs)}}
+    if data.length is not None:
+        nuisance["active_length"] = {"value": float(analyse(a_fit).length), "sigma": None, "units": "m",
+                                     "prior": {"value": float(data.length), "sigma": float(data.length_sigma)},
+                                     "note": "the model's La at the fit, against the measured one"}
+    intact = data.volts[data.volts > 0]
+    censored = {"intact_levels_up_to": float(intact.max()) if intact.size else None,
+                "levels_above_model_failure": int(np.count_nonzero(hinge > 0)),
+                "observed_breakdown": data.observed_failure, "units": "V",
+                "rule": f"an intact level bounds the model's failure voltage from below (a hinge penalty on a "
+                        f"{HINGE:.0%} scale, the scatter of breakdown about the model); the observed breakdown is "
+                        "reported, not fitted"}
+    success = bool(sol.success) and (not math.isfinite(p) or p >= MISFIT_P)
+    message = str(sol.message)
+    if math.isfinite(p) and p < MISFIT_P:
+        message = (f"MISFIT: chi2/dof = {chi2:.4g}/{dof} (p = {p:.2g}): the model or the stated uncertainties do "
+                   "not describe these data; the σ below are not to be trusted")
+    return MeasurementFit(list(free), vals, sig, corr, nuisance, chi2, dof, p, int(data.volts.size), success, message,
+                          a_fit, res.failure.voltage, vf_sigma, res.failure_mode, censored, data.observed_failure,
+                          m, int(np.count_nonzero(off)), len(picks), np.exp(lower), np.exp(upper))

@@ -1,0 +1,120 @@
+"""End-to-end coverage of the fitted uncertainties: simulated runs through the run engine and the
+recorder (as `lab run` makes them), then the measurement-space fit (as `lab fit` does it).
+
+For each case, over seeds: the fraction of runs whose ±1σ and ±2σ intervals, and 68 % profile
+interval, hold the simulator's truth, the pull sd, how many fits report success, and the fit time.
+The simulated operator places the spot with 0.2 mm rms error (``[sim] spot_error``), the protocol's
+``distance_sigma`` prior. Cases: the file's prior equal to the truth, and 2.4× off (``[sim.truth]``
+μ = 15 kPa under a nominal 36 kPa).
+
+    python bench/fit_coverage.py [--seeds 200] [--cases mu,mu_k,mu_k_prior] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import platform
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from lab.config import bench_from_toml, DEFAULT_BENCH  # noqa: E402
+
+TRUTH = {"shear_modulus": 15e3, "spring_rate": 200.0}
+CASES = {
+    "mu": (["shear_modulus"], False, 10.0),
+    "mu_k": (["shear_modulus", "spring_rate"], False, 10.0),
+    "mu_prior_off": (["shear_modulus"], True, 10.0),
+    "mu_k_prior_off": (["shear_modulus", "spring_rate"], True, 10.0),
+    "mu_k_start_10x": (["shear_modulus", "spring_rate"], True, 25.0),  # prior μ 10x off the truth
+}
+
+
+def bench_text(seed: int, prior_off: bool, factor: float) -> str:
+    t = DEFAULT_BENCH.read_text().replace("seed = 1", f"seed = {seed}")
+    t = t.replace("[sim.faults]", "spot_error = 0.2e-3\n\n[sim.truth]\nshear_modulus = 15e3\n\n[sim.faults]")
+    if prior_off:  # the measured length lets the run go where the prior's model would refuse it
+        t = t.replace("[sim]\n", "[specimen]\nactive_length = 0.05411\nactive_length_sigma = 0.5e-3\n\n[sim]\n", 1)
+        t = t.replace("[actuator]\npreset = \"table1\"\nshear_modulus = 15e3",
+                      f"[actuator]\npreset = \"table1\"\nshear_modulus = {15e3 * (2.4 if factor == 10.0 else 10.0)}")
+    return t
+
+
+def one(args) -> dict:
+    seed, case = args
+    from lab.analysis_io import measurement_points
+    from lab.engine import run
+    from lab.preflight import validate
+    from lab.recorder import Recorder
+    from lab.rig import Rig
+    from lab.runmeta import run_metadata
+    from analysis.fit import FitError
+    from analysis.measure_fit import fit_readings
+    from protocols.load import library_protocol, load_protocol
+
+    free, prior_off, factor = CASES[case]
+    cfg = bench_from_toml(bench_text(seed, prior_off, factor), f"seed{seed}.toml")
+    proto, text = load_protocol(library_protocol("bending_ramp_2_6kV"))
+    plan, _ = validate(proto, cfg.limits)
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "run.h5"
+        rig = Rig(cfg)
+        try:
+            rec = Recorder(path, run_metadata(proto, text, cfg, rig.identities), clock_kind="virtual", plan=plan)
+            res = run(proto, plan, rig, rec, armed=True)
+        finally:
+            rig.close()
+        t = time.perf_counter()
+        try:
+            r, prior = measurement_points(path)
+            fit = fit_readings(prior, r, free)
+        except FitError as exc:
+            return {"seed": seed, "error": str(exc)}
+        dt = time.perf_counter() - t
+    out = {"seed": seed, "time": dt, "success": fit.success, "run": res.status}
+    for n, v, s, lo, hi in zip(fit.names, fit.values, fit.sigmas, fit.lower, fit.upper):
+        out[n] = (float(v), float(s), float(lo), float(hi))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=200)
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    print(f"machine: {platform.node()} {platform.machine()}, python {platform.python_version()}; "
+          f"{args.seeds} seeds per case; truth μ = 15 kPa, k = 200 N/m")
+    for case in args.cases.split(","):
+        with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+            rows = list(ex.map(one, [(s, case) for s in range(1, args.seeds + 1)]))
+        errors = [r for r in rows if "error" in r]
+        good = [r for r in rows if "error" not in r]
+        line = [f"{case}: {len(good)} fits ({len(errors)} refused), success {sum(r['success'] for r in good)}"]
+        for n in CASES[case][0]:
+            v = np.array([r[n][0] for r in good])
+            s = np.array([r[n][1] for r in good])
+            lo = np.array([r[n][2] for r in good])
+            hi = np.array([r[n][3] for r in good])
+            truth = TRUTH[n]
+            pull = (v - truth) / s
+            c1, c2 = np.mean(np.abs(pull) <= 1), np.mean(np.abs(pull) <= 2)
+            cp = np.mean((lo <= truth) & (truth <= hi))
+            far = np.mean(np.abs(v / truth - 1) > 0.5)
+            line.append(f"{n}: ±1σ {c1:.1%}, ±2σ {c2:.1%}, profile {cp:.1%}, pull sd {np.std(pull):.2f}, "
+                        f"mean pull {np.mean(pull):+.2f}, >50 % off {far:.1%}")
+        line.append(f"fit time median {np.median([r['time'] for r in good]) * 1e3:.0f} ms")
+        print("; ".join(line), flush=True)
+        if errors:
+            print("  refused:", errors[0]["error"][:200])
+
+
+if __name__ == "__main__":
+    main()
