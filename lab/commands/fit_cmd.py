@@ -69,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
         doc = res.to_json_dict()
         doc.update(figure=str(fig), written=groups)
         print(json.dumps(doc))
-        return 0
+        return 0 if res.success else 1
     print(f"fit of {res.n_points} laser readings from {len(args.files)} run(s), in measurement space: {res.message}")
     for n, v, e, lo, hi in zip(res.names, res.values, res.sigmas, res.lower, res.upper):
         k, u = UNITS.get(n, (1.0, ""))

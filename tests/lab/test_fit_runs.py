@@ -1,0 +1,159 @@
+"""`lab fit` end to end in measurement space: simulated runs whose world differs from the file's prior
+([sim.truth]), nuisance parameters and censoring reported, results stored with units, misfits
+reported as misfits, and coverage of the stated σ over seeded runs."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from analysis.curve import analyse
+from analysis.fit import FitError
+from analysis.measure_fit import fit_readings
+from lab.analysis_io import measurement_points
+from lab.config import DEFAULT_BENCH, bench_from_toml
+from lab.engine import run
+from lab.preflight import validate
+from lab.recorder import Recorder
+from lab.rig import Rig
+from lab.runmeta import run_metadata
+from protocols.load import ProtocolError, library_protocol, load_protocol, protocol_from_toml
+from tests.support.served import lab_command
+
+TRUE_LENGTH = analyse(bench_from_toml(DEFAULT_BENCH.read_text()).actuator).length
+
+
+def bench(seed: int = 1, nominal_mu: float = 36e3, spot_error: float = 0.2e-3, noise: float | None = None) -> str:
+    """The default bench with the simulated world at μ = 15 kPa under a nominal (prior) μ, a measured
+    active length, and an operator who places the spot with ``spot_error`` rms."""
+    t = DEFAULT_BENCH.read_text().replace("seed = 1", f"seed = {seed}")
+    t = t.replace("[actuator]\npreset = \"table1\"\nshear_modulus = 15e3",
+                  f"[actuator]\npreset = \"table1\"\nshear_modulus = {nominal_mu}")
+    t = t.replace("[sim]\n", f"[specimen]\nactive_length = {TRUE_LENGTH:.6f}\n\n[sim]\n", 1)
+    t = t.replace("[sim.faults]", f"spot_error = {spot_error}\n\n[sim.truth]\nshear_modulus = 15e3\n\n[sim.faults]")
+    if noise is not None:
+        t = t.replace("laser_noise = 0.5e-6", f"laser_noise = {noise}")
+    return t
+
+
+def make_run(d: Path, text: str, name: str = "run.h5") -> Path:
+    """A run as `lab run` makes it (run engine, recorder, the run file's metadata), in-process."""
+    cfg = bench_from_toml(text, "bench.toml")
+    proto, ptext = load_protocol(library_protocol("bending_ramp_2_6kV"))
+    plan, _ = validate(proto, cfg.limits)
+    path = d / name
+    rig = Rig(cfg)
+    try:
+        rec = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities), clock_kind="virtual", plan=plan)
+        res = run(proto, plan, rig, rec, armed=True)
+    finally:
+        rig.close()
+    assert res.status == "completed", res.reason
+    return path
+
+
+def fit_json(path: Path, *extra: str) -> tuple[int, dict]:
+    r = subprocess.run([*lab_command(), "fit", str(path), "--json", "--figure", str(path.with_suffix(".png")), *extra],
+                       capture_output=True, text=True, timeout=300)
+    assert r.stdout, r.stderr
+    return r.returncode, json.loads(r.stdout)
+
+
+@pytest.fixture(scope="module")
+def prior_off(tmp_path_factory) -> Path:
+    return make_run(tmp_path_factory.mktemp("prior"), bench())
+
+
+def test_a_prior_2_4x_off_fits_back_to_the_truth(prior_off, tmp_path):
+    f = tmp_path / "run.h5"
+    shutil.copy(prior_off, f)
+    with h5py.File(f, "r") as h:
+        assert json.loads(h.attrs["bench_resolved"])["actuator"]["shear_modulus"] == 36e3  # the file's prior
+        raw = h["samples/displacement"][:]
+    rc, doc = fit_json(f, "--free", "shear_modulus,spring_rate")
+    assert rc == 0 and doc["success"], doc["message"]
+    mu, k = doc["parameters"]["shear_modulus"], doc["parameters"]["spring_rate"]
+    assert abs(mu["value"] - 15e3) < 3 * mu["sigma"] and abs(k["value"] - 200.0) < 3 * k["sigma"]
+    assert mu["lower"] < mu["value"] < mu["upper"]
+    nz = doc["nuisance"]
+    assert {"laser_zero", "spot_distance_0", "spot_distance_1", "active_length"} <= set(nz)
+    assert nz["spot_distance_0"]["prior"] == {"value": 0.05, "sigma": 0.0002} and nz["laser_zero"]["units"] == "m"
+    assert doc["censoring"]["intact_levels_up_to"] > 5000 and doc["space"] == "laser reading (m)"
+    with h5py.File(f, "r") as h:
+        g = h["analysis"][doc["written"][0]]
+        assert g.attrs["shear_modulus_units"] == "Pa" and g["reading"].attrs["units"] == "m"
+        assert json.loads(g.attrs["result"])["nuisance"]["laser_zero"]["sigma"] > 0
+        assert np.array_equal(h["samples/displacement"][:], raw, equal_nan=True)  # the raw samples untouched
+
+
+def test_lab_fit_never_reads_the_simulated_truth(prior_off, tmp_path):
+    """Strip [sim.truth] from the run file: the same fit, to the last digit."""
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    shutil.copy(prior_off, a)
+    shutil.copy(prior_off, b)
+    with h5py.File(b, "r+") as h:
+        res = json.loads(h.attrs["bench_resolved"])
+        del res["sim"]["truth"]
+        h.attrs["bench_resolved"] = json.dumps(res)
+        h.attrs["bench"] = "\n".join(ln for ln in h.attrs["bench"].splitlines() if "truth" not in ln)
+    _, da = fit_json(a, "--no-write", "--no-profile")
+    _, db = fit_json(b, "--no-write", "--no-profile")
+    assert da["parameters"] == db["parameters"] and da["nuisance"] == db["nuisance"]
+
+
+def test_a_misfit_is_reported_as_one(prior_off, tmp_path):
+    """Readings scaled by 1.3 (a wrong laser unit): no parameter set fits; success false, exit 1."""
+    f = tmp_path / "bad.h5"
+    shutil.copy(prior_off, f)
+    with h5py.File(f, "r+") as h:
+        d = h["samples/displacement"]
+        d[...] = 0.5e-3 + (d[:] - 0.5e-3) * np.where(h["samples/laser_distance"][:] > 0.04, 1.3, 1.0)
+    rc, doc = fit_json(f, "--free", "shear_modulus", "--no-write", "--no-profile")
+    assert rc == 1 and not doc["success"] and doc["message"].startswith("MISFIT")
+
+
+def test_a_file_given_twice_is_refused(prior_off, tmp_path):
+    r = subprocess.run([*lab_command(), "fit", str(prior_off), str(prior_off), "--no-write"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and "given twice" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_without_a_measured_length_the_prior_refuses_a_spot_it_thinks_is_past_the_tip():
+    text = bench().replace(f"[specimen]\nactive_length = {TRUE_LENGTH:.6f}\n\n", "")
+    cfg = bench_from_toml(text, "bench.toml")
+    with pytest.raises(ProtocolError, match=r"give \[specimen\] active_length"):
+        validate(protocol_from_toml(library_protocol("bending_ramp_2_6kV").read_text()), cfg.limits)
+
+
+def test_protocol_distance_sigma_is_typed():
+    base = library_protocol("bending_ramp_2_6kV").read_text()
+    p = protocol_from_toml(base.replace("distance = 0.050 ", "distance = 0.050\ndistance_sigma = 0.5e-3 ", 1))
+    assert p.laser_positions[0].distance_sigma == 0.5e-3 and p.laser_positions[1].distance_sigma == 0.2e-3
+    with pytest.raises(ProtocolError, match=r"laser_positions\[0\].distance_sigma: must be > 0"):
+        protocol_from_toml(base.replace("distance = 0.050 ", "distance = 0.050\ndistance_sigma = -1.0 ", 1))
+
+
+def test_coverage_over_seeded_runs():
+    """±1σ and ±2σ of μ over 40 seeded runs (prior 2.4x off, spots placed with 0.2 mm error):
+    generous bounds here; bench/fit_coverage.py measures 200 seeds per case."""
+    pulls = []
+    with tempfile.TemporaryDirectory() as d:
+        for seed in range(1, 41):
+            path = make_run(Path(d), bench(seed), f"s{seed}.h5")
+            r, prior = measurement_points(path)
+            try:
+                fit = fit_readings(prior, r, ["shear_modulus"], profile=False)
+            except FitError as exc:  # pragma: no cover - a refusal is a finding
+                pytest.fail(f"seed {seed}: {exc}")
+            pulls.append((fit.values[0] - 15e3) / fit.sigmas[0])
+    pulls = np.abs(np.array(pulls))
+    assert 0.5 <= np.mean(pulls <= 1) <= 0.85 and np.mean(pulls <= 2) >= 0.85
+    assert np.all(np.isfinite(pulls)) and math.isfinite(np.std(pulls))
