@@ -37,6 +37,7 @@ from .geometry import deflection
 HINGE = 0.03  # relative voltage scale of the censoring penalty: breakdown scatters by a few % about the model
 GRID_SPAN = 1.3  # decades either side of the start
 MISFIT_P = 1e-3
+PICKS = 6  # grid nodes polished by least squares (the valley of μ and k is narrow: several basins are tried)
 
 
 @dataclass
@@ -81,6 +82,7 @@ class MeasurementFit:
     starts: int = 0  # grid nodes polished
     lower: np.ndarray = field(default_factory=lambda: np.empty(0))  # profile-likelihood 68 % interval
     upper: np.ndarray = field(default_factory=lambda: np.empty(0))
+    runs_p: float = 1.0  # runs test of the residuals' signs (too few runs: a systematic misfit)
 
     @property
     def reduced_chi2(self) -> float:
@@ -97,6 +99,7 @@ class MeasurementFit:
                                   "mode": self.predicted_failure_mode},
             "observed_failure_voltage": self.observed_failure_voltage, "censoring": self.censored,
             "off_arc_points": self.off_arc, "space": "laser reading (m)", "starts": self.starts,
+            "runs_test_p": self.runs_p,
         })
 
 
@@ -189,7 +192,7 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         z, chi2 = model.best_zero(logp)
         nodes.append((chi2, logp, z))
     nodes.sort(key=lambda t: t[0])
-    picks = [nd for nd in nodes[:3] if math.isfinite(nd[0])] or [(math.inf, start, np.zeros(model.n_zero))]
+    picks = [nd for nd in nodes[:PICKS] if math.isfinite(nd[0])] or [(math.inf, start, np.zeros(model.n_zero))]
     # ---- local: least squares from the best nodes, over parameters and nuisances ----
     span = 10.0 * data.distance_sigma  # a spot 10σ from where it was put is a blunder, not a nuisance
     nz = model.n_zero
@@ -197,15 +200,8 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     hi = np.concatenate([hi_p, np.full(nz, np.inf), data.distances + span])
     xs = np.concatenate([np.ones(len(free)), np.full(nz, 1e-4), np.full(data.distances.size, 1e-3)])
     best = None
-    n_phys = len(free) + nz
     for _, logp, z in picks:
-        # first the parameters and zeros with the spots where they were put, then everything together
-        def first(q):
-            return model.residuals(np.concatenate([q, data.distances]))
-        pre = optimize.least_squares(first, np.concatenate([logp, z]), bounds=(lo[:n_phys], hi[:n_phys]),
-                                     method="trf", x_scale=xs[:n_phys], diff_step=1e-8, xtol=1e-10, ftol=1e-10,
-                                     max_nfev=100 * n_phys)
-        x0 = np.concatenate([pre.x, data.distances])
+        x0 = np.concatenate([logp, z, data.distances])
         sol = optimize.least_squares(model.residuals, x0, bounds=(lo, hi), method="trf", x_scale=xs,
                                      diff_step=1e-8, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * x0.size)
         if best is None or sol.cost < best.cost:
@@ -262,11 +258,34 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                 "rule": f"an intact level bounds the model's failure voltage from below (a hinge penalty on a "
                         f"{HINGE:.0%} scale, the scatter of breakdown about the model); the observed breakdown is "
                         "reported, not fitted"}
-    success = bool(sol.success) and (not math.isfinite(p) or p >= MISFIT_P)
+    runs_p = _runs_p((m - data.reading) / data.sigma)
+    success = bool(sol.success) and (not math.isfinite(p) or p >= MISFIT_P) and runs_p >= MISFIT_P
     message = str(sol.message)
     if math.isfinite(p) and p < MISFIT_P:
         message = (f"MISFIT: chi2/dof = {chi2:.4g}/{dof} (p = {p:.2g}): the model or the stated uncertainties do "
                    "not describe these data; the σ below are not to be trusted")
+    elif runs_p < MISFIT_P:
+        message = (f"MISFIT: the residuals run in long stretches of one sign (runs test p = {runs_p:.2g}): the "
+                   "model misses a systematic effect (a lag, drift, a wrong geometry); the σ below are not to be "
+                   "trusted")
+
     return MeasurementFit(list(free), vals, sig, corr, nuisance, chi2, dof, p, int(data.volts.size), success, message,
                           a_fit, res.failure.voltage, vf_sigma, res.failure_mode, censored, data.observed_failure,
-                          m, int(np.count_nonzero(off)), len(picks), np.exp(lower), np.exp(upper))
+                          m, int(np.count_nonzero(off)), len(picks), np.exp(lower), np.exp(upper), runs_p)
+
+
+def _runs_p(resid: np.ndarray) -> float:
+    """One-sided Wald-Wolfowitz runs test on the residuals' signs in time order: the probability of
+    this few runs (or fewer) if the residuals were independent. Too few runs is a systematic misfit
+    that χ² alone can hide when there are many points."""
+    r = np.asarray(resid, float)
+    r = r[np.isfinite(r)]
+    pos = r > 0
+    n1, n2 = int(pos.sum()), int((~pos).sum())
+    n = n1 + n2
+    if n1 == 0 or n2 == 0 or n < 20:
+        return 1.0
+    runs = 1 + int(np.count_nonzero(pos[1:] != pos[:-1]))
+    mu = 2.0 * n1 * n2 / n + 1.0
+    var = (mu - 1.0) * (mu - 2.0) / (n - 1.0)
+    return float(stats.norm.cdf((runs - mu) / math.sqrt(var))) if var > 0 else 1.0

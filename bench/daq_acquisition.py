@@ -33,6 +33,7 @@ from lab.preflight import validate  # noqa: E402
 from lab.recorder import Recorder  # noqa: E402
 from lab.rig import Rig  # noqa: E402
 from lab.schema import SAMPLES  # noqa: E402
+from recorder_rate import bulk_rate  # noqa: E402  (bench/, on the path as the script's folder)
 from protocols.load import protocol_from_toml  # noqa: E402
 
 HOLD = """
@@ -55,15 +56,6 @@ def block_rate(d: Path, n: int, block: int = 10_000) -> float:
         blk["time"] = (np.arange(block) + k * block) * 1e-4
         rec.append_block(**blk)
     rec.close("completed", "bench")
-    return n / (time.perf_counter() - t)
-
-
-def bulk_rate(d: Path, n: int) -> float:
-    t = time.perf_counter()
-    with h5py.File(d / "bulk.h5", "w") as f:
-        g = f.create_group("samples")
-        for fld in SAMPLES:
-            g.create_dataset(fld.name, data=np.zeros(n, dtype=fld.dtype))
     return n / (time.perf_counter() - t)
 
 

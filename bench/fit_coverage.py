@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lab.config import bench_from_toml, DEFAULT_BENCH  # noqa: E402
+from lab.config import DEFAULT_BENCH  # noqa: E402
 
 TRUTH = {"shear_modulus": 15e3, "spring_rate": 200.0}
 CASES = {
@@ -50,27 +50,14 @@ def bench_text(seed: int, prior_off: bool, factor: float) -> str:
 def one(args) -> dict:
     seed, case = args
     from lab.analysis_io import measurement_points
-    from lab.engine import run
-    from lab.preflight import validate
-    from lab.recorder import Recorder
-    from lab.rig import Rig
-    from lab.runmeta import run_metadata
     from analysis.fit import FitError
     from analysis.measure_fit import fit_readings
-    from protocols.load import library_protocol, load_protocol
+    from tests.support.runs import lab_run_in_process
 
     free, prior_off, factor = CASES[case]
-    cfg = bench_from_toml(bench_text(seed, prior_off, factor), f"seed{seed}.toml")
-    proto, text = load_protocol(library_protocol("bending_ramp_2_6kV"))
-    plan, _ = validate(proto, cfg.limits)
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "run.h5"
-        rig = Rig(cfg)
-        try:
-            rec = Recorder(path, run_metadata(proto, text, cfg, rig.identities), clock_kind="virtual", plan=plan)
-            res = run(proto, plan, rig, rec, armed=True)
-        finally:
-            rig.close()
+        res = lab_run_in_process(path, bench_text(seed, prior_off, factor))
         t = time.perf_counter()
         try:
             r, prior = measurement_points(path)

@@ -1,4 +1,4 @@
-"""Between run files and analysis/: the points a fit needs, and writing results back.
+"""Between run files and analysis/: the readings a fit needs, and writing results back.
 
 analysis/ never reads files of this lab; this module reads them (lab.runfile) and hands arrays over.
 Results go into an ``analysis`` group; the raw ``samples`` are never touched.
@@ -8,72 +8,19 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping
-from analysis.fit import FitResult, level_means
+from analysis.actuator import ActuatorError, actuator_from_mapping
 
-from .report import run_angles
 from .runfile import RunFileError, bench_resolved, ending, open_run, read_samples, segments
 
 
-@dataclass
-class FitPoints:
-    volts: np.ndarray
-    angles: np.ndarray
-    sigmas: np.ndarray
-    actuator: Actuator
-    observed_failure: float | None
-    samples: tuple[np.ndarray, np.ndarray]
-
-
-def fit_points(path: str | Path) -> FitPoints:
-    s, series, actuator = run_angles(path)
-    with open_run(path) as f:
-        stop_kind = ending(f, path).stop_kind
-        kind = str(f.attrs.get("protocol_kind", ""))
-    if kind != "bending_ramp":
-        raise RunFileError(f"{path}: a {kind or 'unknown'} run; fits need a bending ramp")
-    cmd, vm = s["voltage_command"], s["voltage_monitor"]
-    ok = series.valid.copy()
-    measured = np.isfinite(vm)
-    ok &= ~measured | (np.abs(vm - cmd) <= 0.05 * np.abs(cmd) + 50.0)  # drop collapsed samples
-    observed = None
-    if stop_kind == "breakdown" and cmd.size:
-        observed = float(cmd[-1])
-        ok &= s["segment"] != s["segment"][-1]  # the level that broke down is not a clean level
-    angle = np.where(ok, series.angle, np.nan)
-    V, m, e = level_means(cmd, angle, s["segment"])
-    if V.size == 0:  # a continuous ramp: each valid sample is a point, with its propagated σ
-        V, m, e = cmd[ok], series.angle[ok], series.sigma[ok]
-    return FitPoints(V, m, e, actuator, observed, (cmd[ok], series.angle[ok]))
-
-
-def write_fit(path: str | Path, r: FitResult, pts: FitPoints, sources: list[str]) -> str:
-    """Store a fit under analysis/fit_<n>; returns the group's name."""
-    try:
-        f = h5py.File(path, "r+")
-    except OSError as exc:
-        raise RunFileError(f"{path}: cannot add the analysis ({exc}); an interrupted run file opens read-only: "
-                           "use --no-write") from None
-    with f:
-        g = f.require_group("analysis")
-        name = f"fit_{len(g)}"
-        h = g.create_group(name)
-        h.attrs["result"] = json.dumps(r.to_json_dict())
-        h.attrs["sources"] = json.dumps(sources)
-        for n, v, sgm in zip(r.names, r.values, r.sigmas):
-            h.attrs[n] = v
-            h.attrs[f"{n}_sigma"] = sgm
-        for key, data, units in (("voltage", pts.volts, "V"), ("angle", pts.angles, "rad"),
-                                 ("angle_sigma", pts.sigmas, "rad"), ("fitted_angle", r.fitted_angle, "rad")):
-            d = h.create_dataset(key, data=np.asarray(data, float))
-            d.attrs["units"] = units
-    return name
+def levels_of(segs) -> bool:
+    """Whether a plan is made of levels only (a staircase), from the run file's segments table."""
+    return segs is not None and all((k.decode() if isinstance(k, bytes) else k) == "level" for k in segs["kind"])
 
 
 def measurement_points(path: str | Path, settle_fraction: float = 0.5):
@@ -105,15 +52,14 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
     if stop_kind == "breakdown" and cmd.size:
         observed = float(cmd[-1])
         ok &= seg != seg[-1]
-    floor = 0.0
-    if acq.get("clock") == "daq" and bench.get("acquisition"):
+    floor = 0.0  # quantisation of an analog channel: it does not average away below one step, so a floor
+    if acq.get("clock") == "daq" and bench.get("acquisition") and levels_of(segs):
         a = bench["acquisition"]
         floor = a["laser_scale"] * (a["range"][1] - a["range"][0]) / 2**16 / math.sqrt(12.0)
     dist_of_seg = {} if segs is None else {i: (float(r["laser_distance"]), float(r["laser_distance_sigma"])
                                                if "laser_distance_sigma" in r.dtype.names else 0.2e-3)
                                            for i, r in enumerate(segs)}
-    levels = segs is not None and all(k.decode() == "level" if isinstance(k, bytes) else k == "level"
-                                      for k in segs["kind"])
+    levels = levels_of(segs)
     pos_keys: list[tuple[float, float]] = []
 
     def pos(i: int) -> int:
@@ -139,12 +85,15 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
         pooled = np.concatenate(resid)
         noise = float(np.sqrt(np.sum(pooled**2) / max(pooled.size - len(V), 1)))
         sig = np.sqrt(noise**2 / np.asarray(N) + floor**2)
-    else:  # a continuous ramp: every valid sample is a point; the noise from the 0 V samples
-        base = ok & (np.abs(cmd) < 1.0)
+    else:  # a continuous ramp: every valid sample of the rise is a point; the noise from the baseline
+        first = seg == seg[0] if seg.size else seg.astype(bool)
+        base = ok & (np.abs(cmd) < 1.0) & first  # the 0 V baseline before the ramp, not the fall after it
         if np.count_nonzero(base) < 5:
-            raise RunFileError(f"{path}: too few 0 V readings to estimate the laser's noise")
+            raise RunFileError(f"{path}: too few 0 V baseline readings to estimate the laser's noise")
         noise = float(np.std(disp[base], ddof=1))
-        idx = np.flatnonzero(ok)
+        peak = int(np.argmax(cmd)) if cmd.size else 0
+        rising = np.arange(cmd.size) <= peak  # the return to 0 V at the end is not a quasi-static point
+        idx = np.flatnonzero(ok & (rising | first))
         V, R = list(cmd[idx]), list(disp[idx])
         P = [pos(int(seg[i])) for i in idx]
         sig = np.full(len(V), math.sqrt(noise**2 + floor**2))

@@ -20,12 +20,9 @@ from analysis.fit import FitError
 from analysis.measure_fit import fit_readings
 from lab.analysis_io import measurement_points
 from lab.config import DEFAULT_BENCH, bench_from_toml
-from lab.engine import run
 from lab.preflight import validate
-from lab.recorder import Recorder
-from lab.rig import Rig
-from lab.runmeta import run_metadata
-from protocols.load import ProtocolError, library_protocol, load_protocol, protocol_from_toml
+from protocols.load import ProtocolError, library_protocol, protocol_from_toml
+from tests.support.runs import lab_run_in_process
 from tests.support.served import lab_command
 
 TRUE_LENGTH = analyse(bench_from_toml(DEFAULT_BENCH.read_text()).actuator).length
@@ -45,17 +42,8 @@ def bench(seed: int = 1, nominal_mu: float = 36e3, spot_error: float = 0.2e-3, n
 
 
 def make_run(d: Path, text: str, name: str = "run.h5") -> Path:
-    """A run as `lab run` makes it (run engine, recorder, the run file's metadata), in-process."""
-    cfg = bench_from_toml(text, "bench.toml")
-    proto, ptext = load_protocol(library_protocol("bending_ramp_2_6kV"))
-    plan, _ = validate(proto, cfg.limits)
     path = d / name
-    rig = Rig(cfg)
-    try:
-        rec = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities), clock_kind="virtual", plan=plan)
-        res = run(proto, plan, rig, rec, armed=True)
-    finally:
-        rig.close()
+    res = lab_run_in_process(path, text)
     assert res.status == "completed", res.reason
     return path
 

@@ -112,3 +112,20 @@ class At:
 
     def on_event(self, t, m):
         pass
+
+
+def lab_run_in_process(path: Path, bench_text: str, protocol: str = "bending_ramp_2_6kV"):
+    """A run as `lab run` makes it (run engine, recorder, the run file's metadata), in-process; returns
+    the RunResult."""
+    from lab.config import bench_from_toml
+    from lab.runmeta import run_metadata
+
+    cfg = bench_from_toml(bench_text, "bench.toml")
+    proto, ptext = load_protocol(library_protocol(protocol))
+    plan, _ = validate(proto, cfg.limits)
+    rig = Rig(cfg)
+    try:
+        rec = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities), clock_kind="virtual", plan=plan)
+        return run(proto, plan, rig, rec, armed=True)
+    finally:
+        rig.close()
