@@ -27,13 +27,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from lab.config import DEFAULT_BENCH  # noqa: E402
 
-TRUTH = {"shear_modulus": 15e3, "spring_rate": 200.0}
+TRUTH = {"shear_modulus": 15e3, "spring_rate": 200.0,
+         "spring_bending_stiffness": 3.2843444115638524e-06}  # the default's B0 (eq. 19 with the printed E)
 CASES = {
     "mu": (["shear_modulus"], False, 10.0),
     "mu_k": (["shear_modulus", "spring_rate"], False, 10.0),
     "mu_prior_off": (["shear_modulus"], True, 10.0),
     "mu_k_prior_off": (["shear_modulus", "spring_rate"], True, 10.0),
     "mu_k_start_10x": (["shear_modulus", "spring_rate"], True, 25.0),  # prior μ 10x off the truth
+    "mu_k_B0": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], False, 10.0),
 }
 
 
@@ -61,12 +63,12 @@ def one(args) -> dict:
         t = time.perf_counter()
         try:
             r, prior = measurement_points(path)
-            fit = fit_readings(prior, r, free)
+            fit = fit_readings(prior, r, free, profile=len(free) < 3)  # 3: the σ only (profiles take ~5 s)
         except FitError as exc:
             return {"seed": seed, "error": str(exc)}
         dt = time.perf_counter() - t
     out = {"seed": seed, "time": dt, "success": fit.success, "run": res.status}
-    for n, v, s, lo, hi in zip(fit.names, fit.values, fit.sigmas, fit.lower, fit.upper):
+    for n, v, s, lo, hi in zip(fit.names, fit.values, fit.sigmas, fit.lower, fit.upper):  # (no profile: ±1σ)
         out[n] = (float(v), float(s), float(lo), float(hi))
     return out
 
