@@ -25,10 +25,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from lab.config import DEFAULT_BENCH  # noqa: E402
+from analysis.curve import analyse  # noqa: E402
+from lab.config import DEFAULT_BENCH, bench_from_toml  # noqa: E402
 
-TRUTH = {"shear_modulus": 15e3, "spring_rate": 200.0,
-         "spring_bending_stiffness": 3.2843444115638524e-06}  # the default's B0 (eq. 19 with the printed E)
+_DEFAULT = bench_from_toml(DEFAULT_BENCH.read_text()).actuator  # the simulated world: the default, μ = 15 kPa
+TRUTH = {"shear_modulus": 15e3, "spring_rate": _DEFAULT.k, "spring_bending_stiffness": _DEFAULT.B0}
+TRUE_LENGTH = analyse(_DEFAULT).length  # m: what [specimen] active_length records (measured at 0 V)
 CASES = {
     "mu": (["shear_modulus"], False, 10.0),
     "mu_k": (["shear_modulus", "spring_rate"], False, 10.0),
@@ -43,7 +45,7 @@ def bench_text(seed: int, prior_off: bool, factor: float) -> str:
     t = DEFAULT_BENCH.read_text().replace("seed = 1", f"seed = {seed}")
     t = t.replace("[sim.faults]", "spot_error = 0.2e-3\n\n[sim.truth]\nshear_modulus = 15e3\n\n[sim.faults]")
     if prior_off:  # the measured length lets the run go where the prior's model would refuse it
-        t = t.replace("[sim]\n", "[specimen]\nactive_length = 0.05411\nactive_length_sigma = 0.5e-3\n\n[sim]\n", 1)
+        t = t.replace("[sim]\n", f"[specimen]\nactive_length = {TRUE_LENGTH:.6f}\nactive_length_sigma = 0.5e-3\n\n[sim]\n", 1)
         t = t.replace("[actuator]\npreset = \"table1\"\nshear_modulus = 15e3",
                       f"[actuator]\npreset = \"table1\"\nshear_modulus = {15e3 * (2.4 if factor == 10.0 else 10.0)}")
     return t
@@ -80,7 +82,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     print(f"machine: {platform.node()} {platform.machine()}, python {platform.python_version()}; "
-          f"{args.seeds} seeds per case; truth μ = 15 kPa, k = 200 N/m")
+          f"{args.seeds} seeds per case; truth μ = 15 kPa, k = {TRUTH['spring_rate']:.4g} N/m, "
+          f"B0 = {TRUTH['spring_bending_stiffness']:.3g} N·m²")
     for case in args.cases.split(","):
         with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as ex:
             rows = list(ex.map(one, [(s, case) for s in range(1, args.seeds + 1)]))
