@@ -31,7 +31,7 @@ from scipy import optimize, stats
 
 from .actuator import Actuator, ActuatorError
 from .curve import analyse
-from .fit import DEFAULT_BOUNDS, FITTABLE, FitError, _finite, _profile_intervals
+from .fit import DEFAULT_BOUNDS, FITTABLE, FitError, FitResult, _finite, _profile_intervals
 from .geometry import deflection
 
 HINGE = 0.03  # relative voltage scale of the censoring penalty: breakdown scatters by a few % about the model
@@ -59,48 +59,22 @@ class Readings:
 
 
 @dataclass
-class MeasurementFit:
-    names: list[str]
-    values: np.ndarray
-    sigmas: np.ndarray
-    correlation: np.ndarray
-    nuisance: dict  # name -> {"value", "sigma", "units", "prior"}
-    chi2: float
-    dof: int
-    p_value: float
-    n_points: int
-    success: bool
-    message: str
-    actuator: Actuator
-    predicted_failure_voltage: float
-    predicted_failure_sigma: float
-    predicted_failure_mode: str
-    censored: dict  # what the censoring used
-    observed_failure_voltage: float | None = None
+class MeasurementFit(FitResult):
+    """A fit in measurement space: FitResult's parameters and goodness of fit, and beside them the
+    nuisance parameters, the censoring and the residual diagnostics."""
+
+    nuisance: dict = field(default_factory=dict)  # name -> {"value", "sigma", "units", "prior"}
+    censored: dict = field(default_factory=dict)  # what the censoring used
     fitted_reading: np.ndarray = field(default_factory=lambda: np.empty(0))
     off_arc: int = 0  # points whose model spot is past the arc's end (end cap or miss)
     starts: int = 0  # grid nodes polished
-    lower: np.ndarray = field(default_factory=lambda: np.empty(0))  # profile-likelihood 68 % interval
-    upper: np.ndarray = field(default_factory=lambda: np.empty(0))
     runs_p: float = 1.0  # runs test of the residuals' signs (too few runs: a systematic misfit)
 
-    @property
-    def reduced_chi2(self) -> float:
-        return self.chi2 / self.dof if self.dof > 0 else math.nan
-
     def to_json_dict(self) -> dict:
-        return _finite({
-            "parameters": {n: {"value": float(v), "sigma": float(s), "lower": float(lo), "upper": float(hi)}
-                           for n, v, s, lo, hi in zip(self.names, self.values, self.sigmas, self.lower, self.upper)},
-            "nuisance": self.nuisance, "correlation": self.correlation.tolist(),
-            "chi2": self.chi2, "dof": self.dof, "reduced_chi2": self.reduced_chi2, "p_value": self.p_value,
-            "n_points": self.n_points, "success": self.success, "message": self.message,
-            "predicted_failure": {"voltage": self.predicted_failure_voltage, "sigma": self.predicted_failure_sigma,
-                                  "mode": self.predicted_failure_mode},
-            "observed_failure_voltage": self.observed_failure_voltage, "censoring": self.censored,
-            "off_arc_points": self.off_arc, "space": "laser reading (m)", "starts": self.starts,
-            "runs_test_p": self.runs_p,
-        })
+        doc = super().to_json_dict()
+        doc.update(_finite({"nuisance": self.nuisance, "censoring": self.censored, "off_arc_points": self.off_arc,
+                            "space": "laser reading (m)", "starts": self.starts, "runs_test_p": self.runs_p}))
+        return doc
 
 
 class _Model:
@@ -268,10 +242,10 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         message = (f"MISFIT: the residuals run in long stretches of one sign (runs test p = {runs_p:.2g}): the "
                    "model misses a systematic effect (a lag, drift, a wrong geometry); the σ below are not to be "
                    "trusted")
-
-    return MeasurementFit(list(free), vals, sig, corr, nuisance, chi2, dof, p, int(data.volts.size), success, message,
-                          a_fit, res.failure.voltage, vf_sigma, res.failure_mode, censored, data.observed_failure,
-                          m, int(np.count_nonzero(off)), len(picks), np.exp(lower), np.exp(upper), runs_p)
+    return MeasurementFit(list(free), vals, sig, corr, chi2, dof, p, int(data.volts.size), success, message, a_fit,
+                          res.failure.voltage, vf_sigma, res.failure_mode, data.observed_failure,
+                          lower=np.exp(lower), upper=np.exp(upper), nuisance=nuisance, censored=censored,
+                          fitted_reading=m, off_arc=int(np.count_nonzero(off)), starts=len(picks), runs_p=runs_p)
 
 
 def _runs_p(resid: np.ndarray) -> float:
