@@ -80,6 +80,7 @@ class NidaqmxBackend:
         self._ai_n = 0
         self._rate = 0.0
         self._ao_written = False
+        self._read = 0  # samples read since the AI task started
 
     @property
     def identity(self) -> str:
@@ -125,6 +126,7 @@ class NidaqmxBackend:
     def start(self) -> None:
         if self._ao_written:
             self.ao.start()  # armed on ai/StartTrigger: it begins with the first AI sample clock
+        self._read = 0
         self.ai.start()
 
     def read_ai(self, n, timeout) -> np.ndarray:
@@ -141,18 +143,24 @@ class NidaqmxBackend:
             if code in LOST_CODES:
                 raise InstrumentLost(f"DAQ {self.device}: device gone ({exc})") from exc
             raise InstrumentError(f"DAQ read: {exc}") from exc
+        self._read += n
         return buf
 
     @property
     def acquired(self) -> int:
-        """Samples per channel the device has acquired since the AI task started (its own count)."""
-        return int(self.ai.in_stream.total_samp_per_chan_acquired) if self.ai is not None else 0
+        """Samples per channel the device has acquired since the AI task started: those read plus those
+        waiting in its buffer (NI's ``avail_samp_per_chan``, which is defined for this run of the task;
+        ``total_samp_per_chan_acquired`` is not documented as restarting with the task)."""
+        if self.ai is None:
+            return self._read
+        return self._read + int(self.ai.in_stream.avail_samp_per_chan)
 
     def stop(self) -> None:
         for t in (self.ao, self.ai):
             if t is not None:
                 t.stop()
         self._ao_written = False
+        self._read = 0  # samples read since the AI task started
 
     def close(self) -> None:
         for t in (self.ao, self.ai):

@@ -30,6 +30,7 @@ from .schema import LASER_STATE_CODES
 
 STATES = {c: ReadingState(s) for s, c in LASER_STATE_CODES.items()}
 MAX_LIVE_RATE = 500.0  # samples/s passed on to subscribers (the live window); every sample is recorded
+SOURCE_CHECK_PERIOD = 1.0  # s between a generator's error-queue and link checks while it plays a waveform
 
 
 @dataclass
@@ -167,9 +168,8 @@ def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str
              + (", one waveform" if on_clock else "; commands in software, timed by the device's sample count"),
              t_start)
         k_cmd = starts.copy()  # where each segment's command takes effect (a DAQ source: as planned)
-        since_start = np.empty(cmd.size)
-        pending, seen_from = 0, None
-        read = 0
+        pending, seen_from, playing = 0, None, False
+        read, next_check = 0, SOURCE_CHECK_PERIOD * rate
         while read < cmd.size:
             rig.heartbeat(READ_GRACE)
             sig.check()
@@ -189,6 +189,9 @@ def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str
                      f"{(k - starts[pending]) / rate * 1e3:+.1f} ms against the plan)", float(t_start + k / rate))
                 seen_from = (pending, k, float(cmd[k - 1]) if k > 0 else 0.0, float(seg.peak if seg.kind != "level"
                                                                                       else seg.level))
+                if playing:  # the waveform before this segment has ended: its errors and link, once more
+                    rig.check_source()
+                playing = seg.kind != "level"
                 pending += 1
             nxt = starts[pending] if not on_clock and pending < len(st.segs) else cmd.size
             n = int(min(acq.block, max(1, nxt - read), cmd.size - read))
@@ -199,13 +202,18 @@ def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str
             since[since < 0] = 0.0
             if on_clock and read + n == cmd.size:
                 since[-1] = 0.0  # the end: a step to 0 V
-            since_start[read:read + n] = since
             if seen_from is not None:
                 seen_from = _seen(seen_from, b.voltage, read, rate, note, t_start, stretch)
             _process(st, b, t_start + j / rate, cmd[read:read + n], seg_local, since, recorder, monitor, note,
                      subscribers, every)
             read += n
             check.maybe(t_start + read / rate)
+            if playing and read >= next_check:  # a generator playing a waveform: its error queue and link
+                rig.check_source()
+                next_check = read + SOURCE_CHECK_PERIOD * rate
+        if playing:
+            rig.check_source()
+            playing = False
         acquired = int(acq.backend.acquired)  # the device's own count, since this stretch's start
         rig.stop_clocked()
         total_read += read

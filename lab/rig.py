@@ -155,17 +155,16 @@ class Rig:
         if acq is None or on == (self._idle_read is not None):
             return
         if on:
-            self.load_clocked(None) if acq.ao_channel is None else (acq.configured or self._configure_for_idle())
+            if acq.ao_channel is None:
+                self.load_clocked(None)  # configures the AI task alone
+            elif not acq.configured:
+                self.source.release()  # the line rests at 0 V; the clocked pair takes it
+                acq.configure()
             acq.backend.start()
             self._idle_read = 0
         else:
             self._idle_read = None
             acq.backend.stop()
-
-    def _configure_for_idle(self) -> bool:
-        self.source.release()
-        self.acquisition.configure()
-        return True
 
     # ---- the dead-man's switch ----
     def heartbeat(self, grace: float = WAIT_GRACE) -> None:

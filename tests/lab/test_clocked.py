@@ -367,3 +367,20 @@ def test_monitor_bandwidth_smooths_a_step_as_a_first_order_filter():
     tau = 1.0 / (2 * np.pi * 100.0)
     k = int(np.argmax(v > (1 - np.exp(-1)) * 1000.0))
     assert k / 100_000.0 == pytest.approx(tau, rel=0.05)
+
+
+@SOURCES
+def test_an_unanswered_prompt_times_out_safely(src, tmp_path):
+    """The operator never confirms the move: the run ends `aborted` (operator) at the prompt timeout."""
+    def patch(rig):
+        rig.operator = SlowOperator(rig, 1e9)
+    text = RAMP + "\n[stop]\nprompt_timeout = 2.0\n"
+    res, path = execute(tmp_path, text, cfg=clocked(src), patch=patch)
+    assert res.status == "aborted" and res.stop_kind == "operator" and "prompt_timeout" in res.reason
+
+
+def test_a_generator_error_while_it_plays_ends_the_run(tmp_path):
+    """With DAQ acquisition the generator's error queue is still polled while a waveform plays."""
+    res, path = execute(tmp_path, shipped("bending_ramp_continuous"), cfg=clocked("generator", visa_error_at=3.0))
+    assert res.status == "failed" and res.stop_kind == "instrument_error" and "Queue overflow" in res.reason
+    assert res.samples < 5500  # within a check period (1 s at 1 kS/s) of the error, not at the 51 s ramp's end

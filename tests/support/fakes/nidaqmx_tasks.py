@@ -44,7 +44,7 @@ class FakeTask:
         self.timing = SimpleNamespace(cfg_samp_clk_timing=self._timing)
         self.triggers = SimpleNamespace(start_trigger=SimpleNamespace(
             cfg_dig_edge_start_trig=lambda src: log.append(("start_trigger", src))))
-        self.in_stream = SimpleNamespace(input_buf_size=0, total_samp_per_chan_acquired=0)  # an AI task's buffer
+        self.in_stream = SimpleNamespace(input_buf_size=0, avail_samp_per_chan=0)  # an AI task's buffer
 
     def _check(self):
         if self.dev.fail:
