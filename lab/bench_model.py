@@ -15,6 +15,7 @@ from typing import Annotated, Any, ClassVar, Literal, Union
 from pydantic import Field, ValidationError
 
 from analysis.inputs import Finite, Name, NonNegative, Positive, Table, message
+from drivers.daq_source import MAX_AO_RATE
 from protocols.plan import ARB_MAX_POINTS
 VoltRange = Annotated[list[Finite], Field(min_length=2, max_length=2)]  # [low, high] in V
 TREK_RATING = 10e3  # V: a Trek 10/40A is a 10 kV amplifier; no bench may claim more
@@ -163,6 +164,9 @@ class DaqAcquisition(Table):
             out.append("[monitors]: give [acquisition] or [monitors], not both (the DAQ reads the monitors)")
         if hardware and self.device is None:
             out.append("acquisition.device: the NI-DAQmx device name is needed on a hardware bench")
+        if source == "daq" and self.rate > MAX_AO_RATE:
+            out.append(f"acquisition.rate: {self.rate:g} S/s is above what one AO line plays ({MAX_AO_RATE:g} S/s), "
+                       "and with a DAQ source the AO shares the sample clock")
         for key in ("range", "laser_valid"):
             r = getattr(self, key)
             if not r[0] < r[1]:

@@ -91,16 +91,7 @@ def test_sinusoid_drives_the_crawler(tmp_path):
 
 
 def test_exception_inside_a_driver(tmp_path):
-    def patch(rig):
-        real, calls = rig.laser.read, {"n": 0}
-
-        def flaky(output=1):
-            calls["n"] += 1
-            if calls["n"] == 30:
-                raise RuntimeError("driver bug")
-            return real(output)
-        rig.laser.read = flaky
-    res, path = execute(tmp_path, patch=patch)
+    res, path = execute(tmp_path, patch=runs.fail_on_call(lambda rig: rig.laser, "read"))
     assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
 
 

@@ -153,15 +153,7 @@ def test_signals(src, tmp_path, sig):
 
 @SOURCES
 def test_exception_inside_the_daq_read(src, tmp_path):
-    def patch(rig):
-        real, calls = rig.acquisition.backend.read_ai, {"n": 0}
-
-        def flaky(n, timeout):
-            calls["n"] += 1
-            if calls["n"] == 30:
-                raise RuntimeError("driver bug")
-            return real(n, timeout)
-        rig.acquisition.backend.read_ai = flaky
+    patch = runs.fail_on_call(lambda rig: rig.acquisition.backend, "read_ai")
     res, path = execute(tmp_path, cfg=clocked(src), patch=patch)
     assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
 
@@ -261,6 +253,7 @@ def test_bench_file_errors():
     for change, words in (
         (("[acquisition]", "[monitors]\nkind = \"simulated\"\n[acquisition]"), "give [acquisition] or [monitors]"),
         (("rate = 1000.0", "rate = -5.0"), "acquisition.rate: must be > 0"),
+        (("rate = 1000.0", "rate = 200000.0"), "is above what one AO line plays"),
         (("laser_scale = 4e-3", "laser_scael = 4e-3"), "acquisition.laser_scael: unknown key"),
         (('kind = "simulated"\nclock', 'kind = "hardware"\nclock'), "acquisition.device"),
     ):

@@ -17,7 +17,7 @@ from lab.recorder import Recorder
 from lab.runfile import read_samples, summarise
 from protocols.load import ProtocolError, protocol_from_toml
 from lab.preflight import validate
-from tests.support.runs import HOLD, RAMP, At, bench, execute
+from tests.support.runs import HOLD, RAMP, At, bench, execute, fail_on_call
 
 def test_normal_end(tmp_path):
     res, path = execute(tmp_path)
@@ -27,17 +27,7 @@ def test_normal_end(tmp_path):
 
 
 def test_exception_inside_a_driver(tmp_path):
-    def patch(rig):
-        real = rig.laser.read
-        calls = {"n": 0}
-
-        def flaky(output=1):
-            calls["n"] += 1
-            if calls["n"] == 30:
-                raise RuntimeError("driver bug")
-            return real(output)
-        rig.laser.read = flaky
-    res, path = execute(tmp_path, patch=patch)
+    res, path = execute(tmp_path, patch=fail_on_call(lambda rig: rig.laser, "read"))
     assert res.status == "failed" and "RuntimeError: driver bug" in res.reason
     assert summarise(path).status == "failed"
 

@@ -121,6 +121,23 @@ def test_without_a_measured_length_the_prior_refuses_a_spot_it_thinks_is_past_th
         validate(protocol_from_toml(library_protocol("bending_ramp_2_6kV").read_text()), cfg.limits)
 
 
+def test_sim_truth_and_specimen_are_strict():
+    from lab.config import BenchError
+
+    for change, words in ((("[sim.truth]\nshear_modulus = 15e3", "[sim.truth]\nsheer_modulus = 15e3"),
+                           "sim.truth.sheer_modulus: unknown key"),
+                          (("[sim.truth]\nshear_modulus = 15e3", "[sim.truth]\nshear_modulus = -1.0"),
+                           "sim.truth.shear_modulus: must be > 0"),
+                          (("[sim.truth]\nshear_modulus = 15e3", "[sim.truth]\nmodel = \"gent\""),
+                           "sim.truth.model"),
+                          (("[specimen]\nactive_length", "[specimen]\nactive_lenght"), "specimen.active_lenght: unknown key"),
+                          (("spot_error = 0.0002", "spot_error = -1.0"), "sim.spot_error")):
+        text = bench()
+        assert change[0] in text, change
+        with pytest.raises(BenchError, match=words):
+            bench_from_toml(text.replace(*change), "bench.toml")
+
+
 def test_protocol_distance_sigma_is_typed():
     base = library_protocol("bending_ramp_2_6kV").read_text()
     p = protocol_from_toml(base.replace("distance = 0.050 ", "distance = 0.050\ndistance_sigma = 0.5e-3 ", 1))

@@ -62,6 +62,21 @@ distance = 0.025
 """
 
 
+def fail_on_call(obj, name: str, n: int = 30, exc: BaseException | None = None):
+    """A ``patch`` for :func:`execute`: ``obj(rig).<name>`` raises ``exc`` (a driver bug) on its n-th call."""
+    def patch(rig):
+        target = obj(rig)
+        real, calls = getattr(target, name), {"n": 0}
+
+        def flaky(*args, **kw):
+            calls["n"] += 1
+            if calls["n"] == n:
+                raise exc if exc is not None else RuntimeError("driver bug")
+            return real(*args, **kw)
+        setattr(target, name, flaky)
+    return patch
+
+
 def bench(**faults):
     return dataclasses.replace(load_bench(), faults=Faults(**faults))
 
