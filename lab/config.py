@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -96,9 +96,8 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     spec = TrekSpec(gain=a.gain, polarity=a.polarity, max_output=a.max_output, voltage_monitor=a.voltage_monitor,
                     current_monitor=a.current_monitor)
     src = m.source.model_dump()
-    src["range"] = [float(x) for x in src["range"]] if "range" in src else None
-    if src["range"] is None:
-        del src["range"]
+    if "range" in src:
+        src["range"] = [float(x) for x in src["range"]]
     found += m.source.problems(a, hw)
     laser = m.laser.model_dump()
     if hw and laser["port"] is None:
@@ -132,8 +131,6 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
         if model != "neo-hookean-equilibrium":
             found.append(f"sim.truth.model: {model!r} is not one of 'neo-hookean-equilibrium'")
         try:
-            from dataclasses import asdict
-
             sim["truth_actuator"] = check_input(actuator_from_mapping({**asdict(actuator), **truth}))
             sim["truth"] = {"model": model, **truth}
         except ActuatorError as exc:
