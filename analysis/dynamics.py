@@ -39,7 +39,8 @@ NEO_HOOKEAN_JM = 1e300  # G = 1 to the last bit: the Gent expressions reduce to 
 @dataclass(frozen=True)
 class Viscoelastic:
     """Maxwell branches, each a modulus ratio β = μ_v/μ and a relaxation time τ (s); the end cap's
-    mass; an inertia scale (1: the actuator and end cap as built, 0: massless).
+    mass; an inertia scale (1: the actuator and end cap as built, 0: massless); the support: "clamped"
+    at one end (the bending ramp and the gripper) or "feet" (the crawler, both end caps on the ground).
 
     The defaults are illustrative, not measured (docs/model.md): a fast branch (τ = 10 ms, where a
     10-20 Hz drive is damped) and a slow one (τ = 20 s, the creep of a held gripper)."""
@@ -48,6 +49,7 @@ class Viscoelastic:
     relaxation_time: tuple[float, ...] = (0.01, 20.0)
     end_cap_mass: float = 2e-3  # kg
     inertia: float = 1.0
+    support: str = "clamped"  # or "feet": the crawler standing on both end caps (see masses_on_feet)
 
 
 # ---- drive: piecewise-linear table, or 0 → Vpp sinusoid V = (Vpp/2)(1 − cos 2πft) ----
@@ -228,7 +230,12 @@ class Trajectory:
 
 
 def masses(a) -> tuple[float, float]:
-    """(actuator mass, kg; its inertia about the clamp for the constant-curvature bend, without cap, kg m²)."""
+    """(actuator mass, kg; its inertia about the clamp for the constant-curvature bend, without cap, kg m²).
+
+    Clamped at one end, a point at arc length s moves s²θ/(2La) across: ∫ s⁴/(4La²) dm = m La²/20.
+    Standing on both end caps (the crawler) a point at s from the middle moves La θ (1/8 − s²/(2La²))
+    up (the caps stay on the ground, to first order in θ): ∫ La² (1/8 − u²/2)² dm = m La²/120, and
+    the caps add nothing; their sliding is second order in θ and is the crawler module's business."""
     from .curve import analyse
 
     D = 2.0 * a.spring_outer_radius - a.wire_diameter
@@ -246,7 +253,10 @@ def _params(a, v: Viscoelastic, material: str) -> tuple[np.ndarray, float]:
     res = analyse(a, (), material)
     La = res.length
     m, I_act = masses(a)
-    I = v.inertia * (I_act + v.end_cap_mass * La * La / 4.0)
+    if v.support == "feet":
+        I = v.inertia * I_act * 20.0 / 120.0  # see masses: on its feet only the arch moves (m La²/120)
+    else:
+        I = v.inertia * (I_act + v.end_cap_mass * La * La / 4.0)
     M = I * a.angle_scale ** 2
     C = a.shear_modulus * a.L1 * a.L2 * a.film_thickness
     dc = res.modes["STRETCH"].lam - res.lambda_1i
@@ -267,6 +277,8 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
     taus = np.asarray(v.relaxation_time, float).reshape(-1)
     if betas.size != taus.size or np.any(taus <= 0) or np.any(betas < 0) or v.inertia < 0 or v.end_cap_mass < 0:
         raise InputError("viscoelastic: one relaxation_time > 0 per modulus_ratio >= 0; inertia, end_cap_mass >= 0")
+    if v.support not in ("clamped", "feet"):
+        raise InputError(f"viscoelastic support: 'clamped' or 'feet', got {v.support!r}")
     p, l1 = _params(a, v, material)
     K = betas.size
     if drive[0] == "sine":

@@ -129,11 +129,15 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     truth = sim.pop("truth", {}) or {}
     if truth and actuator is not None:  # the simulated world's own actuator; [actuator] stays the user's prior
         model = truth.pop("model", "neo-hookean-equilibrium")
+        crawler = truth.pop("crawler", "friction-physics")
+        if crawler not in CRAWLER_MODELS:
+            found.append(f"sim.truth.crawler: {crawler!r} is not one of {', '.join(map(repr, CRAWLER_MODELS))}")
+        sim["truth_crawler"] = crawler
         if model not in TRUTH_MODELS:
             found.append(f"sim.truth.model: {model!r} is not one of {', '.join(map(repr, TRUTH_MODELS))}")
         try:
             sim["truth_actuator"] = check_input(actuator_from_mapping({**asdict(actuator), **truth}))
-            sim["truth"] = {"model": model, **truth}
+            sim["truth"] = {"model": model, "crawler": crawler, **truth}
             sim["truth_material"], sim["truth_layers"] = TRUTH_MODELS.get(model, ("neo-hookean", "uniform"))
         except ActuatorError as exc:
             found.extend(p.replace("actuator.", "sim.truth.", 1) for p in exc.problems)
@@ -159,6 +163,9 @@ def _actuator(act: dict, base_dir: Path | None, found: list[str]) -> Actuator | 
         found.extend(exc.problems)
         return None
 
+
+CRAWLER_MODELS = ("friction-physics", "calibrated-table")
+"""The crawler scene's stride ([sim.truth] crawler): from the physics tier, or the paper's table."""
 
 TRUTH_MODELS = {"neo-hookean-equilibrium": ("neo-hookean", "uniform"), "gent-equilibrium": ("gent", "uniform"),
                 "neo-hookean-per-layer-equilibrium": ("neo-hookean", "per-layer"),

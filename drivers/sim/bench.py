@@ -58,6 +58,7 @@ class SimSettings:
     monitor_bandwidth: float | None = None  # Hz, first-order, as the DAQ samples the monitors (None: unlimited)
     truth_material: str = "neo-hookean"  # the film the simulated world solves with ([sim.truth] model)
     truth_layers: str = "uniform"  # and its layers: "uniform" (the paper's) or "per-layer"
+    truth_crawler: str = "friction-physics"  # the crawler scene's stride: physics, or "calibrated-table"
     laser_transport: str = "pty" if os.name == "posix" else "socket"  # the LK-G link: a pty or socket://
     amplifier: TrekSpec = field(default_factory=TrekSpec)
     faults: Faults = field(default_factory=Faults)
@@ -87,7 +88,7 @@ class SimulatedBench:
         self._lock = threading.RLock()
         a = settings.actuator
         self.bending = BendingScene(a, material=self.s.truth_material, layers=self.s.truth_layers)
-        self.crawler = CrawlerScene() if settings.scene == "crawler" else None
+        self.crawler = CrawlerScene(a, settings.truth_crawler) if settings.scene == "crawler" else None
         f = settings.faults
         self.breakdown_voltage = (f.breakdown_voltage if f.breakdown_voltage is not None else
                                   self.bending.failure.voltage * (1 + settings.breakdown_spread * self.rng.gauss(0, 1)))

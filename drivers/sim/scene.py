@@ -8,9 +8,11 @@ forward, independently of the analysis' inversion: a beam that meets the end fac
 face, as a real sensor would; one that misses reads "no target". Left out: gravity, viscoelastic
 creep beyond the single lag, end caps wider than the roll, non-uniform curvature.
 
-Crawler scene: a stride per drive cycle interpolated through the paper's speeds (15, 22.5,
-26.3 mm/s at 10, 15, 20 Hz for 0-6 kV), scaled by the square of the amplitude (the bending is ∝ V²
-at low voltage), clamped outside 10-20 Hz. Left out: the mechanics of friction and buckling.
+Crawler scene: a stride per drive cycle from physics (analysis.crawler_model: tier 4 on its feet
+and the fibres' anisotropic friction, its two coefficients fitted to the paper's speeds), computed
+once per drive frequency and amplitude; or, as the named option "calibrated-table", interpolated
+through the paper's speeds (15, 22.5, 26.3 mm/s at 10, 15, 20 Hz for 0-6 kV), scaled by the square
+of the amplitude and clamped outside 10-20 Hz.
 """
 
 from __future__ import annotations
@@ -54,18 +56,34 @@ class BendingScene:
         return None if int(part) == MISS else float(d)
 
 
+CRAWLER_MODELS = ("friction-physics", "calibrated-table")
+
+
 class CrawlerScene:
     """Position of the inchworm crawler under a sinusoidal drive."""
 
-    def __init__(self) -> None:
+    def __init__(self, a: Actuator | None = None, model: str = "friction-physics") -> None:
+        if model not in CRAWLER_MODELS or (model == "friction-physics" and a is None):
+            raise ValueError(f"crawler model: one of {CRAWLER_MODELS} (physics needs the actuator), got {model!r}")
+        self.actuator, self.model = a, model
         f, v = zip(*CRAWLER_CALIBRATION)
         self._f = np.array(f)
         self._stride = np.array(v) / self._f
+        self._known: dict[tuple[float, float], float] = {}
 
     def stride(self, freq: float, vpp: float) -> float:
         """Forward travel per drive cycle (m)."""
-        s = float(np.interp(freq, self._f, self._stride))
-        return s * (vpp / CRAWLER_REFERENCE_VPP) ** 2
+        if self.model == "calibrated-table":
+            s = float(np.interp(freq, self._f, self._stride))
+            return s * (vpp / CRAWLER_REFERENCE_VPP) ** 2
+        key = (round(float(freq), 6), round(float(vpp), 1))  # a drive is set once and held: solve it once
+        if key not in self._known:
+            from analysis.crawler_model import DEFAULT_FEET, crawl
+            from analysis.dynamics import Viscoelastic
+
+            self._known[key] = crawl(self.actuator, Viscoelastic(), DEFAULT_FEET, key[0], key[1]).stride \
+                if key[0] > 0 and key[1] > 0 else 0.0
+        return self._known[key]
 
     def speed(self, freq: float, vpp: float) -> float:
         return self.stride(freq, vpp) * freq

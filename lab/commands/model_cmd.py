@@ -18,7 +18,7 @@ from lab.units import deg, kv, mm, parse_voltage, parse_voltage_list
 def add_parser(sub) -> None:
     p = sub.add_parser("model", help="initial deformation, failure and bending angle of an actuator",
                        description="Evaluate the spring-roll model (paper eqs. 16-30) for one actuator.")
-    p.add_argument("actuator", nargs="?", help="actuator TOML file (table [actuator], SI units)")
+    p.add_argument("actuator", nargs="?", help="actuator TOML file (table [actuator], SI units), or a bench file")
     p.add_argument("--preset", choices=["table1"], help="use a named parameter set instead of a file")
     p.add_argument("--voltages", help="comma-separated voltages, in V unless suffixed (1500, 1.5kV)")
     p.add_argument("--json", action="store_true", help="print the JSON contract instead of a table")
@@ -36,6 +36,12 @@ def add_parser(sub) -> None:
     p.add_argument("--relaxation-times", default="0.01,20", help="viscoelastic: Maxwell branches' τ, s")
     p.add_argument("--modulus-ratios", default="1.0,0.5", help="viscoelastic: their μ_v/μ, one per τ")
     p.add_argument("--end-cap-mass", type=float, default=2e-3, help="viscoelastic: kg (default 0.002)")
+    p.add_argument("--crawl", help="the crawler from physics (tier 4 on its feet and the fibres' friction): speed "
+                                   "at these Hz (e.g. 5,10,15,20,25) for a 0 to --crawl-vpp sinusoid")
+    p.add_argument("--crawl-vpp", default="6kV", help="crawl: the drive's peak to peak (default 6kV)")
+    p.add_argument("--feet", help="crawl: friction coefficients mu_forward,mu_backward (default: the shipped fit)")
+    p.add_argument("--fit-feet", action="store_true", help="crawl: fit the two coefficients to the paper's "
+                                                           "15, 22.5, 26.3 mm/s at 10, 15, 20 Hz first")
     p.set_defaults(func=run)
 
 
@@ -104,6 +110,62 @@ def run_dynamics(args, a) -> int:
     return 0
 
 
+def run_crawl(args, a) -> int:
+    """--crawl: stride and speed of the crawler at each frequency, from the physics tier."""
+    from analysis.crawler_model import DEFAULT_FEET, PAPER_SPEEDS, Feet, bending, fit_feet, stride
+    from analysis.dynamics import Viscoelastic
+
+    v = Viscoelastic(_floats(args.modulus_ratios, "--modulus-ratios"),
+                     _floats(args.relaxation_times, "--relaxation-times"), end_cap_mass=args.end_cap_mass)
+    freqs = _floats(args.crawl, "--crawl")
+    vpp = parse_voltage(args.crawl_vpp)
+    if not freqs or any(not (f > 0 and math.isfinite(f)) for f in freqs) or not vpp > 0:
+        raise InputError(f"--crawl: frequencies > 0 Hz and --crawl-vpp > 0, got {args.crawl!r}, {args.crawl_vpp!r}")
+    fit = None
+    if args.feet and args.fit_feet:
+        raise InputError("give --feet or --fit-feet, not both")
+    if args.feet:
+        mu = _floats(args.feet, "--feet")
+        if len(mu) != 2:
+            raise InputError(f"--feet: mu_forward,mu_backward, got {args.feet!r}")
+        feet = Feet(*mu)
+    elif args.fit_feet:
+        fit = fit_feet(a, v, PAPER_SPEEDS, vpp)
+        feet = fit.feet
+    else:
+        feet = DEFAULT_FEET
+    rows = [stride(bending(a, v, f, vpp), feet) for f in freqs]
+    doc = {"model": {"crawler": "friction-physics", "dynamics": "viscoelastic", "support": "feet",
+                     "modulus_ratio": list(v.modulus_ratio), "relaxation_time": list(v.relaxation_time),
+                     "end_cap_mass": v.end_cap_mass},
+           "feet": {"mu_forward": feet.mu_forward, "mu_backward": feet.mu_backward,
+                    "source": "--feet" if args.feet else ("--fit-feet" if fit else "shipped fit (bench/crawler_physics.py)")},
+           "vpp": vpp,
+           "crawl": [{"frequency": c.frequency, "speed": c.speed, "stride": c.stride, "chord_swing": c.chord_swing,
+                      "airborne": c.airborne, "failed": c.failed} for c in rows],
+           "units": {"frequency": "Hz", "speed": "m/s", "stride": "m", "chord_swing": "m", "vpp": "V",
+                     "airborne": "fraction of a cycle", "end_cap_mass": "kg", "relaxation_time": "s"}}
+    if fit is not None:
+        doc["fit"] = {"rms_relative": fit.rms_relative, "tolerance": fit.tolerance,
+                      "mu_forward_range": list(fit.mu_forward_range), "mu_backward_range": list(fit.mu_backward_range),
+                      "speeds": [{"frequency": f, "measured": s, "model": m} for f, s, m in fit.speeds]}
+    if args.json:
+        print(json.dumps(doc, allow_nan=False))
+        return 0
+    print(f"crawler from physics: 0 to {kv(vpp)} sinusoid; feet mu_forward = {feet.mu_forward:.4g}, "
+          f"mu_backward = {feet.mu_backward:.4g} ({doc['feet']['source']})")
+    if fit is not None:
+        print(f"  fit to the paper's speeds: rms misfit {fit.rms_relative:.1%}; within {fit.tolerance:.0%} rms: "
+              f"mu_forward {fit.mu_forward_range[0]:.4g}-{fit.mu_forward_range[1]:.4g}, "
+              f"mu_backward {fit.mu_backward_range[0]:.4g}-{fit.mu_backward_range[1]:.4g}")
+    for c in rows:
+        note = " (film broke down)" if c.failed else (f", off the ground {c.airborne:.0%} of each cycle"
+                                                      if c.airborne > 0 else "")
+        print(f"  {c.frequency:6.3g} Hz: {c.speed * 1e3:7.2f} mm/s, stride {mm(c.stride)} "
+              f"(chord swing {mm(c.chord_swing)}){note}")
+    return 0
+
+
 def error_vs_richest(a, volts, res: Analysis, material: str, layers: str = "uniform") -> dict:
     """How far this tier's answer is from the richest equilibrium tier built (Gent film, every layer
     at its own stretch) on the same voltages: the largest angle difference where both are intact,
@@ -121,7 +183,9 @@ def error_vs_richest(a, volts, res: Analysis, material: str, layers: str = "unif
 def run(args: argparse.Namespace) -> int:
     if (args.actuator is None) == (args.preset is None):
         raise InputError("give an actuator TOML file or --preset table1 (one of the two)")
-    a = TABLE1 if args.preset else load_actuator(args.actuator)
+    a = TABLE1 if args.preset else _actuator_or_bench(args.actuator)
+    if args.crawl:
+        return run_crawl(args, a)
     if args.dynamics == "viscoelastic":
         return run_dynamics(args, a)
     if args.voltages is not None:
@@ -150,6 +214,22 @@ def run(args: argparse.Namespace) -> int:
               f"differs by up to {deg(err['angle_max_abs'])} and the failure voltage by "
               f"{err['failure_voltage_rel']:.2%}")
     return 0
+
+
+def _actuator_or_bench(path: str):
+    """An actuator file's [actuator], or a bench file's (one with a [bench] table)."""
+    import tomllib
+    from pathlib import Path
+
+    try:
+        is_bench = "bench" in tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        is_bench = False  # load_actuator says what is wrong with it
+    if is_bench:
+        from lab.config import load_bench
+
+        return load_bench(path).actuator
+    return load_actuator(path)
 
 
 def format_table(r: Analysis, label: str) -> str:

@@ -113,3 +113,24 @@ def test_viscoelastic_dynamics_from_the_command_line(tmp_path):
     assert bad.returncode == 2 and "frequencies" in bad.stderr
     none = lab("model", str(f), "--dynamics", "viscoelastic")
     assert none.returncode == 2 and "needs --drive" in none.stderr
+
+
+def test_the_crawler_from_physics_from_the_command_line():
+    """A bench file is accepted (its [actuator]); --crawl gives speeds from the physics tier with the
+    shipped friction fit, the same numbers as the Python call; bad coefficients are exit 2."""
+    from analysis.crawler_model import DEFAULT_FEET, crawl
+    from analysis.dynamics import Viscoelastic
+    from lab.config import BENCHES, load_bench
+
+    bench = str(BENCHES / "crawler.toml")
+    p = lab("model", bench, "--crawl", "5,20", "--json")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["model"]["crawler"] == "friction-physics" and doc["feet"]["mu_forward"] == DEFAULT_FEET.mu_forward
+    want = crawl(load_bench(bench).actuator, Viscoelastic(), DEFAULT_FEET, 20.0)
+    assert doc["crawl"][1]["speed"] == pytest.approx(want.speed, rel=1e-12)
+    assert doc["units"]["speed"] == "m/s"
+    bad = lab("model", bench, "--crawl", "10", "--feet", "0.5,0.2")
+    assert bad.returncode == 2 and "mu_forward < mu_backward" in bad.stderr and "Traceback" not in bad.stderr
+    bad = lab("model", bench, "--crawl", "10,-1")
+    assert bad.returncode == 2 and "--crawl" in bad.stderr

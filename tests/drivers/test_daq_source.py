@@ -17,6 +17,8 @@ import pytest
 from nidaqmx.constants import AcquisitionType
 
 from analysis.crawler import crawl_speeds
+from analysis.crawler_model import DEFAULT_FEET, crawl
+from analysis.dynamics import Viscoelastic
 from drivers.daq_source import DaqSource, NidaqmxAo
 from drivers.errors import InstrumentLost, SafetyError
 from drivers.sim.faults import Faults
@@ -85,8 +87,10 @@ def test_sinusoid_drives_the_crawler(tmp_path):
     plan = compile_plan(protocol_from_toml(shipped("crawler_0_6kV")))
     speeds = crawl_speeds(s["time"], s["displacement"], s["segment"],
                           {i: seg.freq for i, seg in enumerate(plan) if seg.kind == "sine"})
-    # the scene's calibration (the paper's 15, 22.5, 26.3 mm/s), reached through the DAQ's waveform
-    assert [round(c.speed * 1e3, 1) for c in speeds] == [15.0, 22.5, 26.3]
+    # the scene's physics (fitted to the paper's 15, 22.5, 26.3 mm/s), reached through the DAQ's waveform
+    expected = [crawl(cfg.actuator, Viscoelastic(), DEFAULT_FEET, f).speed for f in (10.0, 15.0, 20.0)]
+    assert [c.speed for c in speeds] == pytest.approx(expected, rel=2e-3)
+    assert [c.speed for c in speeds] == pytest.approx([15e-3, 22.5e-3, 26.3e-3], rel=0.03)
     assert s["voltage_monitor"].max() == pytest.approx(6000.0, rel=0.02)
 
 

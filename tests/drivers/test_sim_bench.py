@@ -15,7 +15,10 @@ from drivers.sim.bench import SimSettings, SimulatedBench
 from drivers.sim.daq_sim import SimulatedDaq
 from drivers.sim.faults import Faults
 from drivers.visa import open_resource
+from lab.config import BENCHES, load_bench
 from tests.support.model_cases import CONSISTENT
+
+CRAWLER_BENCH = load_bench(BENCHES / "crawler.toml")
 
 
 @pytest.fixture
@@ -100,10 +103,14 @@ def test_laser_sees_the_bending_and_loses_the_tip(rig):
     assert laser.read().state is ReadingState.INVALID
 
 
-def test_crawler_speed_matches_the_paper():
+@pytest.mark.parametrize("model", ["friction-physics", "calibrated-table"])
+def test_crawler_speed_matches_the_paper(model):
+    """The table is the paper's speeds to the digit; the physics tier fits them within its stated
+    misfit (3 %; the fit's rms is about 1 %)."""
     clock = VirtualClock()
-    crawler = CONSISTENT.with_(breakdown_field=80e6, precompression=0.8)  # fails at 6.23 kV: survives 0-6 kV
-    with SimulatedBench(SimSettings(actuator=crawler, scene="crawler", breakdown_spread=0.0), clock) as bench:
+    crawler = CRAWLER_BENCH.actuator
+    settings = SimSettings(actuator=crawler, scene="crawler", breakdown_spread=0.0, truth_crawler=model)
+    with SimulatedBench(settings, clock) as bench:
         gen = FunctionGenerator(open_resource(bench.generator_address))
         gen.prepare(0.0, 6.0)
         for f, speed in ((10.0, 15e-3), (15.0, 22.5e-3), (20.0, 26.3e-3)):
@@ -113,7 +120,8 @@ def test_crawler_speed_matches_the_paper():
             x0, t0 = bench.position, clock.now()
             clock.sleep(2.0)
             bench.advance()
-            assert (bench.position - x0) / (clock.now() - t0) == pytest.approx(speed, rel=1e-3)
+            assert (bench.position - x0) / (clock.now() - t0) == pytest.approx(
+                speed, rel=1e-3 if model == "calibrated-table" else 0.03)
             gen.output(False)
 
 

@@ -19,7 +19,7 @@ from analysis.curve import analyse
 from analysis.fit import FitError
 from analysis.measure_fit import fit_readings
 from lab.analysis_io import measurement_points
-from lab.config import DEFAULT_BENCH, bench_from_toml
+from lab.config import BENCHES, DEFAULT_BENCH, bench_from_toml
 from lab.preflight import validate
 from protocols.load import ProtocolError, library_protocol, protocol_from_toml
 from tests.support.runs import lab_run_in_process
@@ -132,12 +132,24 @@ def test_sim_truth_and_specimen_are_strict():
                           (("[sim.truth]\nshear_modulus = 15e3", "[sim.truth]\nmodel = \"gent\""),
                            "sim.truth.model: 'gent' is not one of 'neo-hookean-equilibrium', 'gent-equilibrium', "
                            "'neo-hookean-per-layer-equilibrium', 'gent-per-layer-equilibrium'"),
+                          (("[sim.truth]\nshear_modulus = 15e3", "[sim.truth]\ncrawler = \"table\""),
+                           "sim.truth.crawler: 'table' is not one of 'friction-physics', 'calibrated-table'"),
                           (("[specimen]\nactive_length", "[specimen]\nactive_lenght"), "specimen.active_lenght: unknown key"),
                           (("spot_error = 0.0002", "spot_error = -1.0"), "sim.spot_error")):
         text = bench()
         assert change[0] in text, change
         with pytest.raises(BenchError, match=words):
             bench_from_toml(text.replace(*change), "bench.toml")
+
+
+def test_the_crawler_truth_is_chosen_in_sim_truth():
+    from lab.rig import sim_settings
+
+    text = (BENCHES / "crawler.toml").read_text()
+    assert sim_settings(bench_from_toml(text), paced=False).truth_crawler == "friction-physics"  # the default
+    named = bench_from_toml(text + '\n[sim.truth]\ncrawler = "calibrated-table"\n')
+    assert sim_settings(named, paced=False).truth_crawler == "calibrated-table"
+    assert named.sim["truth"]["crawler"] == "calibrated-table"
 
 
 def test_protocol_distance_sigma_is_typed():
