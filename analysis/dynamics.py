@@ -265,9 +265,11 @@ def _params(a, v: Viscoelastic, material: str) -> tuple[np.ndarray, float]:
     return p, res.lambda_1i
 
 
-def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: float = 1e-10) -> Trajectory:
+def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: float = 1e-10,
+             breakdown: bool = True) -> Trajectory:
     """θ(t) at the times ``t`` (s, increasing from 0) for ``drive``: ("sine", Vpp, f) — 0 → Vpp at f —
-    or ("table", times, volts) — piecewise linear. The actuator starts at rest at 0 V."""
+    or ("table", times, volts) — piecewise linear. The actuator starts at rest at 0 V. ``breakdown``
+    False: electrical breakdown does not end the run (only the stretch bound does)."""
     from .errors import InputError
 
     t = np.ascontiguousarray(t, dtype=float)
@@ -297,8 +299,8 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
     out = np.empty((t.size, y0.size))
     period = 1.0 / freq if kind == 1 and freq > 0 else max(float(t[-1]), 1e-6)
     h0 = min(1e-4 * period, 1e-3 * float(taus.min()) if K else 1.0, 1e-5)
-    tf, acc, rej = integrate(p, betas, taus, y0, t, kind, tk, vk, vpp, freq, rtol, atol, a.breakdown_field_tilde,
-                             out, h0)
+    tf, acc, rej = integrate(p, betas, taus, y0, t, kind, tk, vk, vpp, freq, rtol, atol,
+                             a.breakdown_field_tilde if breakdown else math.inf, out, h0)
     d = out[:, 0] if inertial else out[:, K]
     xi = out[:, 2:2 + K] if inertial else out[:, :K]
     volts = np.array([_volts(x, kind, tk, vk, vpp, freq) for x in t])
@@ -327,3 +329,55 @@ def frequency_response(a, v: Viscoelastic, freqs, vpp: float, cycles: int = 12, 
                     "phase_lag_deg": float(-np.degrees((phase + np.pi) % (2 * np.pi) - np.pi)),
                     "failed": bool(math.isfinite(tr.failure_time))})
     return out
+
+
+class Stepper:
+    """The massless viscoelastic film stepped forward in time: the simulated world's actuator when
+    its truth is viscoelastic. Each step integrates the same equations as ``simulate`` (DP5 with
+    step control, rtol 1e-10) under a drive linear across the step; breakdown is the caller's."""
+
+    def __init__(self, a, v: Viscoelastic, material: str = "neo-hookean"):
+        massless = Viscoelastic(v.modulus_ratio, v.relaxation_time, v.end_cap_mass, 0.0, v.support)
+        self.p, l1 = _params(a, massless, material)
+        self.betas = np.asarray(v.modulus_ratio, float).reshape(-1)
+        self.taus = np.asarray(v.relaxation_time, float).reshape(-1)
+        self.K = self.betas.size
+        self.y = np.concatenate([np.full(self.K, l1), [0.0]])
+        self.scale = a.angle_scale
+        self._atol = np.full(self.K + 1, 1e-13)
+        self._out = np.empty((1, self.K + 1))
+        self._t = np.empty(1)
+        self._tk = np.zeros(2)
+        self._vk = np.zeros(2)
+
+    @property
+    def angle(self) -> float:
+        return float(self.y[self.K]) * self.scale
+
+    def advance(self, dt: float, v0: float, v1: float) -> float:
+        """The angle (rad) after ``dt`` s with the voltage going linearly from v0 to v1 (V)."""
+        if dt <= 0:
+            return self.angle
+        self._t[0] = self._tk[1] = dt
+        self._vk[0], self._vk[1] = v0, v1
+        integrate(self.p, self.betas, self.taus, self.y, self._t, 0, self._tk, self._vk, 0.0, 0.0, 1e-10,
+                  self._atol, math.inf, self._out, min(dt, 1e-3 * float(self.taus.min()) if self.K else dt))
+        if np.all(np.isfinite(self._out[0])):  # past the stretch bound the state is held (the caller's breakdown)
+            self.y = self._out[0].copy()
+        return self.angle
+
+
+def angles_at(a, v: Viscoelastic, times, drive_t, drive_v, material: str = "neo-hookean",
+              rtol: float = 1e-9, breakdown: bool = True) -> tuple[np.ndarray, float]:
+    """The massless viscoelastic angle (rad) at ``times`` (s, any order) for a piecewise-linear drive
+    (``drive_t`` s, ``drive_v`` V), and the time the run ended (breakdown, or the stretch bound; NaN
+    if neither): what a fit compares with a run's readings (a slow staircase: the inertia, a matter
+    of milliseconds, is left out)."""
+    times = np.asarray(times, float)
+    order = np.argsort(times)
+    ts = np.concatenate([[0.0], np.maximum(times[order], 0.0)])
+    massless = Viscoelastic(v.modulus_ratio, v.relaxation_time, v.end_cap_mass, 0.0, v.support)
+    tr = simulate(a, massless, ts, ("table", drive_t, drive_v), material, rtol, breakdown)
+    out = np.empty(times.size)
+    out[order] = tr.angle[1:]
+    return out, tr.failure_time

@@ -167,7 +167,8 @@ def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: d
 
 
 def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min, only: int | None = None,
-                       x_scale=None, progress=None, rise: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+                       x_scale=None, progress=None, rise: float = 1.0,
+                       diff_step: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
     """Profile-likelihood interval of each parameter: where min over the others of χ² rises by ``rise``
     (1: the 68 % interval; 4: the 95 % one).
 
@@ -195,7 +196,7 @@ def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min, only: int | Non
                 x[others] = z
                 return resid(x)
             sub = optimize.least_squares(r_sub, x_best[others], bounds=(lo[others], hi[others]), method="trf",
-                                         diff_step=1e-7, xtol=1e-10, ftol=1e-10,
+                                         diff_step=diff_step, xtol=1e-10, ftol=1e-10,
                                          x_scale=1.0 if x_scale is None else np.asarray(x_scale)[others])
             return float(2 * sub.cost) - chi2_min - rise
 

@@ -57,6 +57,8 @@ class Readings:
     run: np.ndarray | None = None  # int per point: which run (each has its own laser zero); None: one run
     length: float | None = None  # m: the active length as measured at 0 V (a prior on the model's La)
     length_sigma: float = 0.5e-3  # m
+    times: np.ndarray | None = None  # s per point: when it was read (the mean time of its samples)
+    drive: tuple[np.ndarray, np.ndarray] | None = None  # (s, V): the run's voltage, piecewise linear
 
 
 @dataclass
@@ -73,10 +75,16 @@ class MeasurementFit(FitResult):
     material: str = "neo-hookean"  # the model tier fitted (analysis.curve.MATERIALS)
     layers: str = "uniform"  # analysis.curve.LAYERS
     n_params: int = 0  # every fitted number: parameters and nuisances (for AIC/BIC)
+    viscoelastic: object | None = None  # analysis.dynamics.Viscoelastic when the dynamics tier was fitted
 
     def to_json_dict(self) -> dict:
         doc = super().to_json_dict()
-        model = {"material": self.material, "layers": self.layers, "dynamics": "equilibrium"}
+        model = {"material": self.material, "layers": self.layers,
+                 "dynamics": "equilibrium" if self.viscoelastic is None else "viscoelastic"}
+        if self.viscoelastic is not None:
+            model.update(modulus_ratio=list(self.viscoelastic.modulus_ratio),
+                         relaxation_time=list(self.viscoelastic.relaxation_time), relaxation_time_units="s",
+                         inertia="left out (massless: a staircase is slow against the actuator's resonance)")
         if self.material == "gent":
             from .curve import gent_limit
             model["gent_limit"] = gent_limit(self.actuator)
@@ -88,8 +96,9 @@ class MeasurementFit(FitResult):
 
 class _Model:
     def __init__(self, base: Actuator, free: list[str], data: Readings, material: str = "neo-hookean",
-                 layers: str = "uniform"):
+                 layers: str = "uniform", viscoelastic=None):
         self.base, self.free, self.d, self.material, self.layers = base, free, data, material, layers
+        self.visco = viscoelastic
         self.n_free, self.n_pos = len(free), data.distances.size
         self.V = np.asarray(data.volts, float)
         self.run = np.zeros(self.V.size, dtype=int) if data.run is None else np.asarray(data.run, int)
@@ -105,9 +114,18 @@ class _Model:
         x = p[self.n_free + self.n_zero:][self.d.position]
         res = analyse(a, self.V, self.material, self.layers)
         vf = res.failure.voltage
-        theta = np.where(np.isfinite(res.angle), res.angle, res.failure.angle)
-        defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
         above = self.V > vf
+        if self.visco is None:
+            theta = np.where(np.isfinite(res.angle), res.angle, res.failure.angle)
+        else:  # tier 4: the angle when each point was read, after the run's whole voltage history; the
+            # censoring stays the relaxed model's failure voltage (breakdown scatters about it), so a
+            # level that held is compared at its angle and the objective stays continuous
+            from .dynamics import angles_at
+
+            theta, _ = angles_at(a, self.visco, self.d.times, self.d.drive[0], self.d.drive[1], self.material,
+                                 rtol=1e-10, breakdown=False)
+            theta = np.where(np.isfinite(theta), theta, res.failure.angle)  # past the stretch bound
+        defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
         hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
         return z + self.d.sign * defl, hinge, ~on & (theta > 0), res
 
@@ -141,9 +159,16 @@ class _Model:
 
 def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict | None = None,
                  grid: int = 9, profile: bool = True, material: str = "neo-hookean",
-                 layers: str = "uniform", progress=None) -> MeasurementFit:
+                 layers: str = "uniform", progress=None, viscoelastic=None) -> MeasurementFit:
     """Fit the ``free`` parameters of ``base`` (the prior) to laser readings, with nuisance parameters,
-    with the film ``material`` ("neo-hookean" or "gent": Gent's limit from the prior or its default)."""
+    with the film ``material`` ("neo-hookean" or "gent": Gent's limit from the prior or its default);
+    with ``viscoelastic`` (an analysis.dynamics.Viscoelastic, its branches held fixed) the model is
+    tier 4, each point compared at the time it was read after the run's voltage history."""
+    if viscoelastic is not None:
+        if data.times is None or data.drive is None or data.run is not None:
+            raise FitError("--dynamics viscoelastic needs one run's reading times and voltage history")
+        if layers != "uniform":
+            raise FitError("--dynamics viscoelastic is built on uniform layers (tier 4 has no per-layer form)")
     if material == "gent" and base.gent_limit is None:
         from .curve import gent_limit
         base = base.with_(gent_limit=gent_limit(base))
@@ -155,11 +180,12 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     ok = np.isfinite(data.volts) & np.isfinite(data.reading) & np.isfinite(data.sigma) & (data.sigma > 0)
     data = Readings(data.volts[ok], data.reading[ok], data.sigma[ok], data.position[ok], data.distances,
                     data.distance_sigma, data.surface, data.sign, data.observed_failure,
-                    None if data.run is None else np.asarray(data.run)[ok], data.length, data.length_sigma)
+                    None if data.run is None else np.asarray(data.run)[ok], data.length, data.length_sigma,
+                    None if data.times is None else np.asarray(data.times)[ok], data.drive)
     n_on = int(np.count_nonzero(data.volts > 0))
     if n_on < len(free) + 1:
         raise FitError(f"too few valid points above 0 V: {n_on} for {len(free)} free parameter(s)")
-    model = _Model(base, free, data, material, layers)
+    model = _Model(base, free, data, material, layers, viscoelastic)
     for j in range(model.n_zero):
         if not np.any((data.volts == 0) & (model.run == j)):
             raise FitError("no 0 V readings" + (f" in run {j}" if model.n_zero > 1 else "") +
@@ -188,11 +214,14 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     lo = np.concatenate([lo_p, np.full(nz, -np.inf), data.distances - span])
     hi = np.concatenate([hi_p, np.full(nz, np.inf), data.distances + span])
     xs = np.concatenate([np.ones(len(free)), np.full(nz, 1e-4), np.full(data.distances.size, 1e-3)])
+    # an adaptive integrator's answer moves by ~rtol as the parameters move (its steps change): the
+    # finite differences of tier 4 step far above that (1e-5 against rtol 1e-10), or its Jacobian is noise
+    ds, ds_profile = (1e-8, 1e-7) if viscoelastic is None else (1e-5, 1e-5)
     best = None
     for _, logp, z in picks:
         x0 = np.concatenate([logp, z, data.distances])
         sol = optimize.least_squares(model.residuals, x0, bounds=(lo, hi), method="trf", x_scale=xs,
-                                     diff_step=1e-8, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * x0.size)
+                                     diff_step=ds, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * x0.size)
         if best is None or sol.cost < best.cost:
             best = sol
     sol = best
@@ -228,13 +257,13 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     vf_sigma = float(np.sqrt(max(grad @ cov @ grad, 0.0)))
     if profile:
         lower, upper = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
-                                          x_scale=xs, progress=progress)
+                                          x_scale=xs, progress=progress, diff_step=ds_profile)
         # σ is never narrower than the 68 % profile interval's wider half, nor than half the 95 % one's:
         # where the model's failure meets the top intact level the likelihood is far from quadratic, and
         # the linearised σ alone under-covered (measured: ±2σ held the truth in 83 % of 100 seeded (μ, k)
         # fits; 91 % over 200 with the 68 % floor alone)
         lo95, hi95 = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
-                                        x_scale=xs, rise=4.0)
+                                        x_scale=xs, rise=4.0, diff_step=ds_profile)
         sig = np.maximum(sig, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
         sig = np.maximum(sig, 0.5 * np.maximum(np.exp(hi95) - vals, vals - np.exp(lo95)))
     else:
@@ -269,7 +298,7 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                           res.failure.voltage, vf_sigma, res.failure_mode, data.observed_failure,
                           lower=np.exp(lower), upper=np.exp(upper), nuisance=nuisance, censored=censored,
                           fitted_reading=m, off_arc=int(np.count_nonzero(off)), starts=len(picks), runs_p=runs_p,
-                          material=material, layers=layers, n_params=int(sol.x.size))
+                          material=material, layers=layers, n_params=int(sol.x.size), viscoelastic=viscoelastic)
 
 
 def _runs_p(resid: np.ndarray) -> float:

@@ -38,6 +38,9 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
         kind = str(f.attrs.get("protocol_kind", ""))
         segs = segments(f)
         acq = json.loads(f.attrs["acquisition"]) if "acquisition" in f.attrs else {"clock": "software"}
+        events = [] if "events" not in f else [
+            (float(t), m.decode("utf-8", "replace") if isinstance(m, bytes) else str(m))
+            for t, m in zip(f["events/time"][()], f["events/message"][()])]
     if kind != "bending_ramp":
         raise RunFileError(f"{path}: a {kind or 'unknown'} run; fits need a bending ramp")
     try:
@@ -67,7 +70,8 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
         if key not in pos_keys:
             pos_keys.append(key)
         return pos_keys.index(key)
-    V, R, N, P, resid = [], [], [], [], []
+    V, R, N, P, resid, T = [], [], [], [], [], []
+    tim = s["time"]
     if levels:
         for k in np.unique(seg):
             idx = np.flatnonzero(seg == k)
@@ -79,6 +83,7 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
             R.append(float(np.mean(vals)))
             N.append(vals.size)
             P.append(pos(int(k)))
+            T.append(float(np.mean(tim[idx][ok[idx]])))
             resid.append(vals - vals.mean())
         if not V:
             raise RunFileError(f"{path}: no level with enough valid readings")
@@ -94,16 +99,54 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
         peak = int(np.argmax(cmd)) if cmd.size else 0
         rising = np.arange(cmd.size) <= peak  # the return to 0 V at the end is not a quasi-static point
         idx = np.flatnonzero(ok & (rising | first))
-        V, R = list(cmd[idx]), list(disp[idx])
+        V, R, T = list(cmd[idx]), list(disp[idx]), list(tim[idx])
         P = [pos(int(seg[i])) for i in idx]
         sig = np.full(len(V), math.sqrt(noise**2 + floor**2))
+    drive = drive_history(s["time"], cmd, seg, events, levels_of(segs))
     dists = np.array([d for d, _ in pos_keys])
     dsig = np.array([e if np.isfinite(e) else 0.2e-3 for _, e in pos_keys])
     if not np.all(np.isfinite(dists)):
         raise RunFileError(f"{path}: a level without a laser position in the plan")
     spec = bench.get("specimen") or {}
     return Readings(np.asarray(V, float), np.asarray(R, float), sig, np.asarray(P, int), dists, dsig, surface, 1.0,
-                    observed, None, spec.get("active_length"), spec.get("active_length_sigma", 0.5e-3)), actuator
+                    observed, None, spec.get("active_length"), spec.get("active_length_sigma", 0.5e-3),
+                    np.asarray(T, float), drive), actuator
+
+
+def drive_history(time, cmd, seg, events: list[tuple[float, str]], levels: bool, slew: float = 1e-3):
+    """The run's voltage as a piecewise-linear table (s, V), for a model with memory (tier 4).
+
+    A staircase: each level from the time of its "segment k:" note (else its first sample), reached
+    in ``slew`` s, and 0 V from each "output to 0 V for the operator" note until the next level
+    (the operator's laser moves). A continuous ramp: its command samples."""
+    time, cmd, seg = (np.asarray(x) for x in (time, cmd, seg))
+    if not levels or time.size == 0:
+        t = np.concatenate([[0.0], time])
+        v = np.concatenate([[0.0], cmd])
+    else:
+        import re
+
+        start = {}
+        for tt, m in events:
+            hit = re.match(r"segment (\d+): ", m)
+            if hit and int(hit.group(1)) not in start:
+                start[int(hit.group(1))] = float(tt)
+        zeros = sorted(float(tt) for tt, m in events if m == "output to 0 V for the operator")
+        knots = [(0.0, 0.0)]
+        last = 0.0
+        for k in dict.fromkeys(seg.tolist()):  # segments in the order they ran
+            i0 = int(np.flatnonzero(seg == k)[0])
+            t_k = start.get(int(k), float(time[i0]))
+            for z in zeros:
+                if knots[-1][0] <= z < t_k and last != 0.0:
+                    knots += [(z, last), (z + slew, 0.0)]
+                    last = 0.0
+            knots += [(t_k, last), (t_k + slew, float(cmd[i0]))]
+            last = float(cmd[i0])
+        t = np.array([x for x, _ in knots])
+        v = np.array([y for _, y in knots])
+    keep = np.concatenate([[True], np.diff(t) > 0])  # strictly increasing: later duplicates give way
+    return t[keep], v[keep]
 
 
 def combine_readings(parts: list) -> "object":

@@ -204,16 +204,19 @@ def readings(paths: str | Path | Sequence[str | Path], progress: bool = False):
 
 
 def fit(paths: str | Path | Sequence[str | Path], free: Sequence[str] = ("shear_modulus", "spring_rate"),
-        material: str = "neo-hookean", layers: str = "uniform", profile: bool = True, write: bool = False):
+        material: str = "neo-hookean", layers: str = "uniform", profile: bool = True, write: bool = False,
+        viscoelastic=None):
     """Fit ``free`` to one run or several (one laser zero per run), as `lab fit` does; returns the
-    :class:`analysis.measure_fit.MeasurementFit`. ``write``: add it to each file's ``analysis/``."""
+    :class:`analysis.measure_fit.MeasurementFit`. ``write``: add it to each file's ``analysis/``.
+    ``viscoelastic``: an analysis.dynamics.Viscoelastic to fit tier 4 (one run), as --dynamics."""
     from analysis.measure_fit import fit_readings
 
     from .analysis_io import write_measurement_fit
 
     files = [paths] if isinstance(paths, (str, Path)) else list(paths)
     prior, data = readings(files)
-    res = fit_readings(prior, data, list(free), profile=profile, material=material, layers=layers)
+    res = fit_readings(prior, data, list(free), profile=profile, material=material, layers=layers,
+                       viscoelastic=viscoelastic)
     if write:
         for f in files:
             write_measurement_fit(f, res, data, [str(x) for x in files])

@@ -138,7 +138,8 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
         try:
             sim["truth_actuator"] = check_input(actuator_from_mapping({**asdict(actuator), **truth}))
             sim["truth"] = {"model": model, "crawler": crawler, **truth}
-            sim["truth_material"], sim["truth_layers"] = TRUTH_MODELS.get(model, ("neo-hookean", "uniform"))
+            sim["truth_material"], sim["truth_layers"], sim["truth_dynamics"] = TRUTH_MODELS.get(
+                model, ("neo-hookean", "uniform", "equilibrium"))
         except ActuatorError as exc:
             found.extend(p.replace("actuator.", "sim.truth.", 1) for p in exc.problems)
     if found:
@@ -167,10 +168,14 @@ def _actuator(act: dict, base_dir: Path | None, found: list[str]) -> Actuator | 
 CRAWLER_MODELS = ("friction-physics", "calibrated-table")
 """The crawler scene's stride ([sim.truth] crawler): from the physics tier, or the paper's table."""
 
-TRUTH_MODELS = {"neo-hookean-equilibrium": ("neo-hookean", "uniform"), "gent-equilibrium": ("gent", "uniform"),
-                "neo-hookean-per-layer-equilibrium": ("neo-hookean", "per-layer"),
-                "gent-per-layer-equilibrium": ("gent", "per-layer")}
-"""The simulated world's model ([sim.truth] model): the film material and the layers it solves with."""
+TRUTH_MODELS = {"neo-hookean-equilibrium": ("neo-hookean", "uniform", "equilibrium"),
+                "gent-equilibrium": ("gent", "uniform", "equilibrium"),
+                "neo-hookean-per-layer-equilibrium": ("neo-hookean", "per-layer", "equilibrium"),
+                "gent-per-layer-equilibrium": ("gent", "per-layer", "equilibrium"),
+                "neo-hookean-viscoelastic": ("neo-hookean", "uniform", "viscoelastic"),
+                "gent-viscoelastic": ("gent", "uniform", "viscoelastic")}
+"""The simulated world's model ([sim.truth] model): the film material, the layers and the dynamics it
+solves with (tier 4 is built on uniform layers: there is no per-layer viscoelastic world)."""
 
 
 def _report(source: str, found: list[str]) -> str:

@@ -59,6 +59,8 @@ class SimSettings:
     truth_material: str = "neo-hookean"  # the film the simulated world solves with ([sim.truth] model)
     truth_layers: str = "uniform"  # and its layers: "uniform" (the paper's) or "per-layer"
     truth_crawler: str = "friction-physics"  # the crawler scene's stride: physics, or "calibrated-table"
+    truth_dynamics: str = "equilibrium"  # the film: equilibrium with lag_time, or "viscoelastic" (tier 4's
+    # default branches, massless: analysis.dynamics.Stepper; the lag is then the film's own)
     laser_transport: str = "pty" if os.name == "posix" else "socket"  # the LK-G link: a pty or socket://
     amplifier: TrekSpec = field(default_factory=TrekSpec)
     faults: Faults = field(default_factory=Faults)
@@ -89,6 +91,11 @@ class SimulatedBench:
         a = settings.actuator
         self.bending = BendingScene(a, material=self.s.truth_material, layers=self.s.truth_layers)
         self.crawler = CrawlerScene(a, settings.truth_crawler) if settings.scene == "crawler" else None
+        self.visco = None
+        if settings.truth_dynamics == "viscoelastic":
+            from analysis.dynamics import Stepper, Viscoelastic
+
+            self.visco = Stepper(a, Viscoelastic(), self.s.truth_material)
         f = settings.faults
         self.breakdown_voltage = (f.breakdown_voltage if f.breakdown_voltage is not None else
                                   self.bending.failure.voltage * (1 + settings.breakdown_spread * self.rng.gauss(0, 1)))
@@ -189,7 +196,8 @@ class SimulatedBench:
         else:
             c = self.generator.ch[1]
             moving = c.output and (c.func != "DC")
-        settled = abs(self._target(self.t) - self.output) < 1e-9 and abs(self.theta - self._theta_eq()) < 1e-12
+        settled = abs(self._target(self.t) - self.output) < 1e-9 and (
+            self.visco is not None or abs(self.theta - self._theta_eq()) < 1e-12)  # a held film: one exact step
         return not moving and settled
 
     def _target(self, t: float) -> float:
@@ -238,9 +246,13 @@ class SimulatedBench:
             elif self._daq_sine is not None and self._daq_sine[0] <= self.t < self._daq_sine[1]:
                 f, vpp = self._daq_sine[2], self._daq_sine[3] * spec.gain
                 self.position += self.crawler.stride(f, vpp) * f * dt
+        v_old = self.output
         self.output, self.current, self.t = v_new, i, t_new
         self.peak_output = max(self.peak_output, abs(v_new))
-        if not self.broken:
+        if self.visco is not None:
+            if not self.broken:
+                self.theta = self.visco.advance(dt, v_old, v_new)
+        elif not self.broken:
             th_eq = self.bending.equilibrium_angle(v_new)
             self.theta = th_eq + (self.theta - th_eq) * math.exp(-dt / s.lag_time)
 

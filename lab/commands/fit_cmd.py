@@ -28,6 +28,11 @@ def add_parser(sub) -> None:
                         "gent_limit, or its documented default; add gent_limit to --free to fit it)")
     p.add_argument("--layers", choices=["uniform", "per-layer"], default="uniform",
                    help="every layer at the innermost one's stretch (the paper's) or each at its own")
+    p.add_argument("--dynamics", choices=["equilibrium", "viscoelastic"], default="equilibrium",
+                   help="equilibrium (the paper's) or viscoelastic: each reading compared at the time it was taken, "
+                        "after the run's voltage history (tier 4, massless; one run)")
+    p.add_argument("--relaxation-times", default="0.01,20", help="viscoelastic: the Maxwell branches' τ, s (held fixed)")
+    p.add_argument("--modulus-ratios", default="1.0,0.5", help="viscoelastic: their μ_v/μ, one per τ (held fixed)")
     p.add_argument("--compare", action="store_true",
                    help="fit both film models to the same data and rank them (AIC, BIC, likelihood ratio)")
     p.set_defaults(func=main)
@@ -78,6 +83,21 @@ def main(args: argparse.Namespace) -> int:
     from ..api import readings
 
     free = [x.strip() for x in args.free.split(",") if x.strip()]
+    visco = None
+    if args.dynamics == "viscoelastic":
+        from analysis.dynamics import Viscoelastic
+
+        from .model_cmd import _floats
+
+        visco = Viscoelastic(_floats(args.modulus_ratios, "--modulus-ratios"),
+                             _floats(args.relaxation_times, "--relaxation-times"), inertia=0.0)
+        if len(visco.modulus_ratio) != len(visco.relaxation_time) or any(t <= 0 for t in visco.relaxation_time) \
+                or any(b < 0 for b in visco.modulus_ratio):
+            from analysis.errors import InputError
+            raise InputError("--relaxation-times and --modulus-ratios: one τ > 0 per ratio >= 0")
+        if args.compare:
+            from analysis.errors import InputError
+            raise InputError("--compare ranks the film models at equilibrium; run --dynamics viscoelastic on its own")
     prior, data = readings(args.files, progress=True)  # refuses a file twice and mixed actuators
     if args.compare:
         doc = compare(prior, data, free, args.layers)
@@ -106,7 +126,7 @@ def main(args: argparse.Namespace) -> int:
         bar.update(i - bar.n)
     try:
         res = fit_readings(prior, data, free, profile=not args.no_profile, material=args.material, layers=args.layers,
-                           progress=advance)
+                           progress=advance, viscoelastic=visco)
     finally:
         bar.close()
     # the readings as angles, through the fitted geometry (zero, spot distances, La), for the figure
@@ -137,7 +157,8 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(doc))
         return 0 if res.success else 1
     print(f"fit of {res.n_points} laser readings from {len(args.files)} run(s), in measurement space, "
-          f"{args.material} film: {res.message}")
+          f"{args.material} film" + (f", viscoelastic (branches μv/μ = {visco.modulus_ratio}, τ = "
+                                     f"{visco.relaxation_time} s, held fixed)" if visco else "") + f": {res.message}")
     for n, v, e, lo, hi in zip(res.names, res.values, res.sigmas, res.lower, res.upper):
         k, u = UNITS.get(n, (1.0, ""))
         print(f"  {n:24s} {v / k:12.5g} ± {e / k:.3g} {u}   (68 % profile interval {lo / k:.5g} to {hi / k:.5g})")
