@@ -9,10 +9,13 @@ starts the search). Nuisance parameters are fitted beside them, not hidden as co
 - the spot's distance from the clamp at each laser position, with its measured uncertainty as a
   Gaussian prior (the protocol's ``distance_sigma``).
 
-Failure is censored data: a level where the film held says only "the failure voltage is above this
-level"; such a level above the model's failure voltage costs a hinge penalty (on a 3 % scale: breakdown
-scatters about the model's prediction) and is compared at the model's failure angle, so the objective stays continuous. The observed breakdown is reported, not
-fitted (it is stochastic about the model's failure).
+Failure is censored data: breakdown scatters about the model's failure voltage (a 3 % σ, as the
+simulated world draws it), and a run says only that it fell between the top intact level and the
+level that broke (or above the top intact level, if none broke). That probability P is one
+likelihood term a run, √(−2 ln P) as a residual; a level above the model's failure voltage is
+compared at the model's failure angle, so the objective stays continuous. (``censoring="hinge"``,
+the earlier rule: a one-sided penalty for each intact level above the model's failure, the observed
+breakdown unused; kept so the two can be measured side by side.)
 
 Global before local: a grid over the free parameters in log space (±1.3 decades about the start,
 the zero solved in closed form at each node), then least squares from the best nodes. A fit whose
@@ -96,9 +99,9 @@ class MeasurementFit(FitResult):
 
 class _Model:
     def __init__(self, base: Actuator, free: list[str], data: Readings, material: str = "neo-hookean",
-                 layers: str = "uniform", viscoelastic=None):
+                 layers: str = "uniform", viscoelastic=None, censoring: str = "interval"):
         self.base, self.free, self.d, self.material, self.layers = base, free, data, material, layers
-        self.visco = viscoelastic
+        self.visco, self.censoring = viscoelastic, censoring
         self.n_free, self.n_pos = len(free), data.distances.size
         self.V = np.asarray(data.volts, float)
         self.run = np.zeros(self.V.size, dtype=int) if data.run is None else np.asarray(data.run, int)
@@ -126,14 +129,44 @@ class _Model:
                                  rtol=1e-10, breakdown=False)
             theta = np.where(np.isfinite(theta), theta, res.failure.angle)  # past the stretch bound
         defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
-        hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
+        if self.censoring == "hinge":
+            hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
+        else:
+            hinge = self._interval(vf)
         return z + self.d.sign * defl, hinge, ~on & (theta > 0), res
+
+    def _interval(self, vf: float) -> np.ndarray:
+        """The breakdown, drawn about the model's failure voltage with a 3 % σ, fell between each run's
+        top intact level and the level that broke (or above the top intact level, if none broke): one
+        residual per run, √(−2 ln P), so that the sum of squares is the censored likelihood's."""
+        from scipy.special import log_ndtr
+
+        out = np.zeros(self.n_zero)
+        s = HINGE * max(vf, 1.0)
+        for j in range(self.n_zero):
+            v = self.V[(self.run == j) & (self.V > 0)]
+            if v.size == 0 or not math.isfinite(vf):
+                continue
+            a = (float(v.max()) - vf) / s
+            hi = self.d.observed_failure if self.n_zero == 1 else None  # several runs: survival only (coarser)
+            if hi is None:
+                logp = float(log_ndtr(-a))
+            else:
+                b = (hi - vf) / s
+                if a > 0:  # both bounds above vf: the upper tails, so the difference does not cancel
+                    la, lb = float(log_ndtr(-a)), float(log_ndtr(-b))
+                else:
+                    la, lb = float(log_ndtr(b)), float(log_ndtr(a))
+                logp = la + math.log1p(-math.exp(min(lb - la, 0.0))) if lb < la else -1e3
+            out[j] = math.sqrt(max(-2.0 * logp, 0.0))
+        return out
 
     def residuals(self, p: np.ndarray) -> np.ndarray:
         try:
             m, hinge, _, _ = self.predict(p)
         except InputError:  # an infeasible parameter set (an ActuatorError, a Gent limit below the prestretch)
-            return np.full(self.V.size * 2 + self.n_pos + (self.d.length is not None), 1e6)
+            n_c = self.V.size if self.censoring == "hinge" else self.n_zero
+            return np.full(self.V.size + n_c + self.n_pos + (self.d.length is not None), 1e6)
         prior = (p[self.n_free + self.n_zero:] - self.d.distances) / self.d.distance_sigma
         extra = [] if self.d.length is None else [(self._length0(p) - self.d.length) / self.d.length_sigma]
         out = np.concatenate([(m - self.d.reading) / self.d.sigma, hinge, prior, extra])
@@ -159,7 +192,8 @@ class _Model:
 
 def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict | None = None,
                  grid: int = 9, profile: bool = True, material: str = "neo-hookean",
-                 layers: str = "uniform", progress=None, viscoelastic=None) -> MeasurementFit:
+                 layers: str = "uniform", progress=None, viscoelastic=None,
+                 censoring: str = "interval") -> MeasurementFit:
     """Fit the ``free`` parameters of ``base`` (the prior) to laser readings, with nuisance parameters,
     with the film ``material`` ("neo-hookean" or "gent": Gent's limit from the prior or its default);
     with ``viscoelastic`` (an analysis.dynamics.Viscoelastic, its branches held fixed) the model is
@@ -185,7 +219,9 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     n_on = int(np.count_nonzero(data.volts > 0))
     if n_on < len(free) + 1:
         raise FitError(f"too few valid points above 0 V: {n_on} for {len(free)} free parameter(s)")
-    model = _Model(base, free, data, material, layers, viscoelastic)
+    if censoring not in ("interval", "hinge"):
+        raise FitError(f"censoring: 'interval' or 'hinge', got {censoring!r}")
+    model = _Model(base, free, data, material, layers, viscoelastic, censoring)
     for j in range(model.n_zero):
         if not np.any((data.volts == 0) & (model.run == j)):
             raise FitError("no 0 V readings" + (f" in run {j}" if model.n_zero > 1 else "") +
@@ -239,8 +275,10 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     corr = cov[:k, :k] / np.outer(np.maximum(sd[:k], 1e-300), np.maximum(sd[:k], 1e-300))
     m, hinge, off, res = model.predict(sol.x)
     chi2 = float(np.sum(sol.fun**2))
-    dof = int(data.volts.size - k - nz + (data.length is not None))  # a distance prior: a residual and a
-    # parameter each; the measured length: a residual
+    dof = int(data.volts.size - k - nz + (data.length is not None)
+              + (nz if censoring == "interval" and data.observed_failure is not None else 0))
+    # a distance prior: a residual and a parameter each; the measured length: a residual; a breakdown
+    # bracketed between two levels: a datum
     p = float(stats.chi2.sf(chi2, dof)) if dof > 0 else math.nan
     a_fit = model.actuator(sol.x[:k])
     grad = np.zeros(sol.x.size)
@@ -279,11 +317,16 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                                      "note": "the model's La at the fit, against the measured one"}
     intact = data.volts[data.volts > 0]
     censored = {"intact_levels_up_to": float(intact.max()) if intact.size else None,
-                "levels_above_model_failure": int(np.count_nonzero(hinge > 0)),
+                "levels_above_model_failure": int(np.count_nonzero(data.volts > res.failure.voltage)),
                 "observed_breakdown": data.observed_failure, "units": "V",
-                "rule": f"an intact level bounds the model's failure voltage from below (a hinge penalty on a "
-                        f"{HINGE:.0%} scale, the scatter of breakdown about the model); the observed breakdown is "
-                        "reported, not fitted"}
+                "method": censoring,
+                "rule": (f"interval-censored: the breakdown is drawn about the model's failure voltage with a "
+                         f"{HINGE:.0%} σ and fell between the top intact level and the level that broke (above "
+                         "the top intact level if none broke; several runs: survival only); one likelihood term "
+                         "a run" if censoring == "interval" else
+                         f"an intact level bounds the model's failure voltage from below (a hinge penalty on a "
+                         f"{HINGE:.0%} scale, the scatter of breakdown about the model); the observed breakdown "
+                         "is reported, not fitted")}
     runs_p = _runs_p((m - data.reading) / data.sigma)
     success = bool(sol.success) and (not math.isfinite(p) or p >= MISFIT_P) and runs_p >= MISFIT_P
     message = str(sol.message)

@@ -24,7 +24,8 @@ from .geometry import deflection
 TIERS = (("neo-hookean", "uniform", "equilibrium"), ("gent", "uniform", "equilibrium"),
          ("neo-hookean", "per-layer", "equilibrium"), ("gent", "per-layer", "equilibrium"),
          ("neo-hookean", "uniform", "viscoelastic"), ("gent", "uniform", "viscoelastic"))
-"""Every tier `lab model` and `lab fit` can run: (material, layers, dynamics)."""
+"""Every tier `lab model` and `lab fit` can run: (material, layers, dynamics). The richest, Gent per
+layer viscoelastic, is composed from three of them (see the module's docstring) and reported last."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,8 @@ def choose(a, scene: Scene, v: Viscoelastic | None = None) -> dict:
     rich = rows[("gent", "per-layer", "equilibrium")][0] + (rows[("gent", "uniform", "viscoelastic")][0]
                                                             - rows[("gent", "uniform", "equilibrium")][0])
     res_angle = resolution(a, scene, rich)
+    rows[("gent", "per-layer", "viscoelastic")] = (rich, sum(rows[t][1] for t in (
+        ("gent", "per-layer", "equilibrium"), ("gent", "uniform", "viscoelastic"), ("gent", "uniform", "equilibrium"))))
     out = []
     for tier, (th, cost) in rows.items():
         both = np.isfinite(th) & np.isfinite(rich)
@@ -89,9 +92,9 @@ def choose(a, scene: Scene, v: Viscoelastic | None = None) -> dict:
         err = float(np.max(d[both])) if np.any(both) else 0.0
         ratio = float(np.max(d[both] / res_angle[both])) if np.any(both) else 0.0
         out.append({"material": tier[0], "layers": tier[1], "dynamics": tier[2], "seconds": cost,
-                    "angle_error_max": err, "error_over_resolution": math.inf if np.any(one) else ratio,
-                    "readings_failed_in_one_only": int(np.count_nonzero(one))})
-    ok = [r for r in out if r["error_over_resolution"] <= 1.0]
+                    "angle_error_max": err, "error_over_resolution": None if np.any(one) else ratio,
+                    "readings_failed_in_one_only": int(np.count_nonzero(one))})  # None: they fail apart
+    ok = [r for r in out if r["error_over_resolution"] is not None and r["error_over_resolution"] <= 1.0]
     chosen = min(ok, key=lambda r: r["seconds"]) if ok else None
     finite = res_angle[np.isfinite(res_angle)]
     return {"tiers": out, "chosen": chosen,

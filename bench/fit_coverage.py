@@ -38,6 +38,7 @@ CASES = {
     "mu_k_prior_off": (["shear_modulus", "spring_rate"], True, 10.0),
     "mu_k_start_10x": (["shear_modulus", "spring_rate"], True, 25.0),  # prior μ 10x off the truth
     "mu_k_B0": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], False, 10.0),
+    "mu_k_B0_length": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], True, 1.0),  # prior = truth
 }
 
 
@@ -48,13 +49,14 @@ def bench_text(seed: int, prior_off: bool, factor: float) -> str:
         # measured as with calipers: the truth plus a seeded 0.5 mm error, the σ the file states
         measured = TRUE_LENGTH + np.random.default_rng(10_000 + seed).normal(0.0, 0.5e-3)
         t = t.replace("[sim]\n", f"[specimen]\nactive_length = {measured:.6f}\nactive_length_sigma = 0.5e-3\n\n[sim]\n", 1)
+        off = {10.0: 2.4, 25.0: 10.0, 1.0: 1.0}[factor]  # 1.0: the prior is the truth, the length measured
         t = t.replace("[actuator]\npreset = \"table1\"\nshear_modulus = 15e3",
-                      f"[actuator]\npreset = \"table1\"\nshear_modulus = {15e3 * (2.4 if factor == 10.0 else 10.0)}")
+                      f"[actuator]\npreset = \"table1\"\nshear_modulus = {15e3 * off}")
     return t
 
 
 def one(args) -> dict:
-    seed, case = args
+    seed, case, censoring = args
     from lab.analysis_io import measurement_points
     from analysis.fit import FitError
     from analysis.measure_fit import fit_readings
@@ -67,7 +69,8 @@ def one(args) -> dict:
         t = time.perf_counter()
         try:
             r, prior = measurement_points(path)
-            fit = fit_readings(prior, r, free, profile=len(free) < 3)  # 3: the σ only (profiles take ~5 s)
+            fit = fit_readings(prior, r, free, profile=len(free) < 3,  # 3: the σ only (profiles take ~5 s)
+                               censoring=censoring)
         except FitError as exc:
             return {"seed": seed, "error": str(exc)}
         dt = time.perf_counter() - t
@@ -82,13 +85,15 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=200)
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--censoring", default="interval", choices=["interval", "hinge"],
+                    help="the failure's likelihood: interval-censored (the default), or the earlier hinge")
     args = ap.parse_args()
     print(f"machine: {platform.node()} {platform.machine()}, python {platform.python_version()}; "
-          f"{args.seeds} seeds per case; truth μ = 15 kPa, k = {TRUTH['spring_rate']:.4g} N/m, "
+          f"{args.seeds} seeds per case; censoring {args.censoring}; truth μ = 15 kPa, k = {TRUTH['spring_rate']:.4g} N/m, "
           f"B0 = {TRUTH['spring_bending_stiffness']:.3g} N·m²")
     for case in args.cases.split(","):
         with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as ex:
-            rows = list(ex.map(one, [(s, case) for s in range(1, args.seeds + 1)]))
+            rows = list(ex.map(one, [(s, case, args.censoring) for s in range(1, args.seeds + 1)]))
         errors = [r for r in rows if "error" in r]
         good = [r for r in rows if "error" not in r]
         line = [f"{case}: {len(good)} fits ({len(errors)} refused), success {sum(r['success'] for r in good)}"]

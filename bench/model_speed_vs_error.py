@@ -164,6 +164,13 @@ def main() -> None:
           f"(sweep is {per_design_loop * n / best:.0f}x faster)")
     names, counts = np.unique(res.mode_names(), return_counts=True)
     print("  failure modes: " + ", ".join(f"{k} {c / n:.1%}" for k, c in zip(names, counts)))
+    for material, layers, m_t in (("gent", "uniform", 300), ("neo-hookean", "per-layer", 100),
+                                  ("gent", "per-layer", 100)):  # no vectorised sweep: one analyse() a design
+        t = time.perf_counter()
+        for i in range(m_t):
+            analyse(a.with_(**{k: float(v[i]) for k, v in kw.items()}), (), material, layers)
+        per = (time.perf_counter() - t) / m_t
+        print(f"  {material}, {layers} (tiers 2-3), one analyse() per design: {1 / per:,.0f} designs/s")
 
 
 def gent_tier(a: Actuator, t_nh: float) -> None:

@@ -36,6 +36,12 @@ def add_parser(sub) -> None:
     p.add_argument("--relaxation-times", default="0.01,20", help="viscoelastic: Maxwell branches' τ, s")
     p.add_argument("--modulus-ratios", default="1.0,0.5", help="viscoelastic: their μ_v/μ, one per τ")
     p.add_argument("--end-cap-mass", type=float, default=2e-3, help="viscoelastic: kg (default 0.002)")
+    p.add_argument("--protocol", help="which tier this scene needs: every tier's angle error against the richest "
+                                      "on the protocol's readings (a file or a shipped name), its cost, and the "
+                                      "cheapest the laser cannot resolve")
+    p.add_argument("--laser-noise", type=float, help="protocol: µm rms a sample (default: the simulated bench's)")
+    p.add_argument("--spot", type=float, help="protocol: mm from the clamp where the plan gives no spot (a hold; "
+                                              "default: half the actuator's length)")
     p.add_argument("--crawl", help="the crawler from physics (tier 4 on its feet and the fibres' friction): speed "
                                    "at these Hz (e.g. 5,10,15,20,25) for a 0 to --crawl-vpp sinusoid")
     p.add_argument("--crawl-vpp", default="6kV", help="crawl: the drive's peak to peak (default 6kV)")
@@ -183,6 +189,10 @@ def error_vs_richest(a, volts, res: Analysis, material: str, layers: str = "unif
 def run(args: argparse.Namespace) -> int:
     if (args.actuator is None) == (args.preset is None):
         raise InputError("give an actuator TOML file or --preset table1 (one of the two)")
+    if args.protocol:
+        from .scene_tier import run_scene
+
+        return run_scene(args)
     a = TABLE1 if args.preset else _actuator_or_bench(args.actuator)
     if args.crawl:
         return run_crawl(args, a)

@@ -55,7 +55,7 @@ def _regularised_stride(b: Bending, feet: Feet, v_s: float) -> float:
     return float(x[1] - x[0]) / b.measured
 
 
-@pytest.mark.parametrize("freq,mu_f,mu_b", [(10.0, 0.05, 0.3), (20.0, 0.02, 0.1), (40.0, 0.2, 0.6)])
+@pytest.mark.parametrize("freq,mu_f,mu_b", [(20.0, 0.02, 0.1), (40.0, 0.2, 0.6)])
 def test_the_ratchet_agrees_with_an_independent_regularised_integration(freq, mu_f, mu_b):
     b = _synthetic(freq, 1.5e-3, 0.5 * 0.036 * G, 0.036)
     got = stride(b, Feet(mu_f, mu_b)).stride

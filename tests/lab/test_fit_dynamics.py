@@ -92,7 +92,7 @@ def test_an_equilibrium_fit_to_a_creeping_world_is_a_misfit(visco_run):
 
 
 def test_tier_4_fitted_to_the_runs_history_recovers_the_world(visco_run):
-    code, doc = fit_json(visco_run, "--free", "shear_modulus", "--dynamics", "viscoelastic")
+    code, doc = fit_json(visco_run, "--free", "shear_modulus", "--dynamics", "viscoelastic", "--no-profile")
     assert code == 0, doc["message"]
     mu = doc["parameters"]["shear_modulus"]
     assert abs(mu["value"] - 15e3) < 3 * mu["sigma"], mu
