@@ -79,6 +79,9 @@ class MeasurementFit(FitResult):
     layers: str = "uniform"  # analysis.curve.LAYERS
     n_params: int = 0  # every fitted number: parameters and nuisances (for AIC/BIC)
     viscoelastic: object | None = None  # analysis.dynamics.Viscoelastic when the dynamics tier was fitted
+    sigma_linear: np.ndarray = field(default_factory=lambda: np.empty(0))  # from the Jacobian alone
+    lower95: np.ndarray = field(default_factory=lambda: np.empty(0))  # the 95 % profile interval
+    upper95: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def to_json_dict(self) -> dict:
         doc = super().to_json_dict()
@@ -91,6 +94,8 @@ class MeasurementFit(FitResult):
         if self.material == "gent":
             from .curve import gent_limit
             model["gent_limit"] = gent_limit(self.actuator)
+        for n, sl, lo, hi in zip(self.names, self.sigma_linear, self.lower95, self.upper95):
+            doc["parameters"][n].update(_finite({"sigma_linear": float(sl), "lower95": float(lo), "upper95": float(hi)}))
         doc.update(_finite({"nuisance": self.nuisance, "censoring": self.censored, "off_arc_points": self.off_arc,
                             "space": "laser reading (m)", "starts": self.starts, "runs_test_p": self.runs_p,
                             "model": model, "n_fitted": self.n_params}))
@@ -302,10 +307,13 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         # fits; 91 % over 200 with the 68 % floor alone)
         lo95, hi95 = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                         x_scale=xs, rise=4.0, diff_step=ds_profile)
+        sig_lin = sig.copy()
         sig = np.maximum(sig, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
         sig = np.maximum(sig, 0.5 * np.maximum(np.exp(hi95) - vals, vals - np.exp(lo95)))
     else:
+        sig_lin = sig.copy()
         lower, upper = sol.x[:k] - sd[:k], sol.x[:k] + sd[:k]
+        lo95, hi95 = sol.x[:k] - 2 * sd[:k], sol.x[:k] + 2 * sd[:k]
     nuisance = {(f"laser_zero_{j}" if nz > 1 else "laser_zero"): {"value": float(sol.x[k + j]), "sigma": float(sd[k + j]),
                                                                   "units": "m", "prior": None} for j in range(nz)}
     for j, (x_nom, xs) in enumerate(zip(data.distances, data.distance_sigma)):
@@ -340,6 +348,7 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     return MeasurementFit(list(free), vals, sig, corr, chi2, dof, p, int(data.volts.size), success, message, a_fit,
                           res.failure.voltage, vf_sigma, res.failure_mode, data.observed_failure,
                           lower=np.exp(lower), upper=np.exp(upper), nuisance=nuisance, censored=censored,
+                          sigma_linear=sig_lin, lower95=np.exp(lo95), upper95=np.exp(hi95),
                           fitted_reading=m, off_arc=int(np.count_nonzero(off)), starts=len(picks), runs_p=runs_p,
                           material=material, layers=layers, n_params=int(sol.x.size), viscoelastic=viscoelastic)
 

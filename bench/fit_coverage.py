@@ -75,8 +75,9 @@ def one(args) -> dict:
             return {"seed": seed, "error": str(exc)}
         dt = time.perf_counter() - t
     out = {"seed": seed, "time": dt, "success": fit.success, "run": res.status}
-    for n, v, s, lo, hi in zip(fit.names, fit.values, fit.sigmas, fit.lower, fit.upper):  # (no profile: ±1σ)
-        out[n] = (float(v), float(s), float(lo), float(hi))
+    for n, v, s, lo, hi, sl, lo95, hi95 in zip(fit.names, fit.values, fit.sigmas, fit.lower, fit.upper,
+                                               fit.sigma_linear, fit.lower95, fit.upper95):  # (no profile: ±1σ, ±2σ)
+        out[n] = (float(v), float(s), float(lo), float(hi), float(sl), float(lo95), float(hi95))
     return out
 
 
@@ -107,8 +108,18 @@ def main() -> None:
             c1, c2 = np.mean(np.abs(pull) <= 1), np.mean(np.abs(pull) <= 2)
             cp = np.mean((lo <= truth) & (truth <= hi))
             far = np.mean(np.abs(v / truth - 1) > 0.5)
-            line.append(f"{n}: ±1σ {c1:.1%}, ±2σ {c2:.1%}, profile {cp:.1%}, pull sd {np.std(pull):.2f}, "
-                        f"mean pull {np.mean(pull):+.2f}, >50 % off {far:.1%}")
+            lo95 = np.array([r[n][5] for r in good])
+            hi95 = np.array([r[n][6] for r in good])
+            cp95 = np.mean((lo95 <= truth) & (truth <= hi95))
+            line.append(f"{n}: ±1σ {c1:.1%}, ±2σ {c2:.1%}, profile {cp:.1%} / 95 % {cp95:.1%}, pull sd "
+                        f"{np.std(pull):.2f}, mean pull {np.mean(pull):+.2f}, >50 % off {far:.1%}")
+            sl = np.array([r[n][4] for r in good])
+            alt = {"linear σ": sl, "68 % half-width (mean)": 0.5 * (hi - lo),
+                   "max(linear, 68 % wider half)": np.maximum(sl, np.maximum(hi - v, v - lo)),
+                   "sided 68 % (the half toward the truth)": np.where(truth > v, hi - v, v - lo)}
+            line.append("  alternatives: " + ", ".join(
+                f"{k}: ±1σ {np.mean(np.abs(v - truth) <= x):.1%} ±2σ {np.mean(np.abs(v - truth) <= 2 * x):.1%} "
+                f"sd {np.std((v - truth) / x):.2f}" for k, x in alt.items()))
         line.append(f"fit time median {np.median([r['time'] for r in good]) * 1e3:.0f} ms")
         print("; ".join(line), flush=True)
         if errors:

@@ -71,7 +71,9 @@ def test_a_prior_2_4x_off_fits_back_to_the_truth(prior_off, tmp_path):
     assert rc == 0 and doc["success"], doc["message"]
     mu, k = doc["parameters"]["shear_modulus"], doc["parameters"]["spring_rate"]
     assert abs(mu["value"] - 15e3) < 3 * mu["sigma"] and abs(k["value"] - TRUE.k) < 3 * k["sigma"]
-    assert mu["lower"] < mu["value"] < mu["upper"]
+    assert mu["lower95"] < mu["lower"] < mu["value"] < mu["upper"] < mu["upper95"]  # the 68 % and 95 % profiles
+    assert 0 < mu["sigma_linear"] <= mu["sigma"]  # the stated σ is never narrower than the Jacobian's
+    assert doc["censoring"]["method"] == "interval"
     nz = doc["nuisance"]
     assert {"laser_zero", "spot_distance_0", "spot_distance_1", "active_length"} <= set(nz)
     assert nz["spot_distance_0"]["prior"] == {"value": 0.05, "sigma": 0.0002} and nz["laser_zero"]["units"] == "m"

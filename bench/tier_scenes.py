@@ -1,0 +1,87 @@
+"""Speed against error of every tier on the shipped scenes, and tier 4 on its hard cases, in one run.
+
+    python bench/tier_scenes.py
+
+Scenes (the shipped simulated bench's actuator, the laser at its 0.5 µm): the staircase ramp, the
+continuous ramp, the gripper's holds (spot at 35 mm) — each tier's time for the scene's readings
+and its largest angle error against the richest (analysis.tiers) — and the crawler at 10, 15,
+20 Hz: the stride from the equilibrium angle (no branches, no inertia) against tier 4 on its feet.
+Tier 4's hard cases: a fast branch τ from 1e-5 s to 1 s under the 20 Hz, 0-6 kV drive: time per
+simulated second and the error against the independent Radau integration of tests/analysis.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from analysis.crawler_model import DEFAULT_FEET, bending, stride  # noqa: E402
+from analysis.dynamics import Viscoelastic, simulate  # noqa: E402
+from analysis.tiers import choose  # noqa: E402
+from lab.config import BENCHES, load_bench  # noqa: E402
+from lab.scenes import scene_of_plan  # noqa: E402
+from protocols.load import library_protocol, protocol_from_toml  # noqa: E402
+from protocols.plan import compile_plan  # noqa: E402
+
+
+def scenes() -> None:
+    cfg = load_bench(BENCHES / "simulated.toml")
+    a = cfg.actuator
+    print("| scene | tier | time | largest angle error vs richest | / resolution |")
+    print("|---|---|---|---|---|")
+    for name in ("bending_ramp_2_6kV", "bending_ramp_continuous", "gripper_holds"):
+        plan = compile_plan(protocol_from_toml(library_protocol(name).read_text()))
+        doc = choose(a, scene_of_plan(plan, 0.5e-6, cfg.laser["surface"], spot=0.035))
+        for t in doc["tiers"]:
+            r = t["error_over_resolution"]
+            print(f"| {name} | {t['material']}, {t['layers']}, {t['dynamics']} | {t['seconds'] * 1e3:.3g} ms | "
+                  f"{math.degrees(t['angle_error_max']):.3g}° | {'fails apart' if r is None else f'{r:.3g}'} |")
+        c = doc["chosen"]
+        print(f"| {name} | chosen: {c['material']}, {c['layers']}, {c['dynamics']} | | | |")
+
+
+def crawler() -> None:
+    a = load_bench(BENCHES / "crawler.toml").actuator
+    eq = Viscoelastic(modulus_ratio=(0.0,), relaxation_time=(1.0,), inertia=0.0)
+    print("\n| crawler | stride, equilibrium θ(t) | stride, tier 4 on its feet | time (eq / tier 4) |")
+    print("|---|---|---|---|")
+    for f in (10.0, 15.0, 20.0):
+        t0 = time.perf_counter()
+        s_eq = stride(bending(a, eq, f), DEFAULT_FEET)
+        t1 = time.perf_counter()
+        s_v = stride(bending(a, Viscoelastic(), f), DEFAULT_FEET)
+        t2 = time.perf_counter()
+        print(f"| {f:g} Hz | {s_eq.stride * 1e3:.3f} mm | {s_v.stride * 1e3:.3f} mm | "
+              f"{(t1 - t0) * 1e3:.0f} / {(t2 - t1) * 1e3:.0f} ms |")
+
+
+def stiff() -> None:
+    from tests.analysis.test_dynamics import CRAWLER, _reference
+
+    print("\n| fast branch τ | steps / simulated s | time / simulated s | vs real time | error vs Radau (0.3 s) |")
+    print("|---|---|---|---|---|")
+    for tau in (1e-5, 1e-4, 1e-3, 1e-2, 1.0):
+        v = Viscoelastic(modulus_ratio=(1.0, 0.5), relaxation_time=(tau, 20.0))
+        t = np.linspace(0, 1.0, 2001)
+        simulate(CRAWLER, v, t[:3], ("sine", 6000.0, 20.0))
+        t0 = time.perf_counter()
+        tr = simulate(CRAWLER, v, t, ("sine", 6000.0, 20.0))
+        dt = time.perf_counter() - t0
+        ts = np.linspace(0, 0.3, 301)
+        err = ""
+        if tau >= 1e-4:  # the reference's Radau at rtol 1e-12 is slow below
+            got = simulate(CRAWLER, v, ts, ("sine", 6000.0, 20.0))
+            err = f"{np.nanmax(np.abs(got.angle - _reference(CRAWLER, v, ts, 6000.0, 20.0))):.1e} rad"
+        print(f"| {tau:g} s | {tr.steps:,} | {dt * 1e3:.1f} ms | {1 / dt:,.0f}× | {err} |")
+
+
+if __name__ == "__main__":
+    scenes()
+    crawler()
+    stiff()
