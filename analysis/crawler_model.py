@@ -42,7 +42,6 @@ PAPER_SPEEDS = ((10.0, 15e-3), (15.0, 22.5e-3), (20.0, 26.3e-3))  # (Hz, m/s) at
 PAPER_VPP = 6e3
 
 
-
 @dataclass(frozen=True)
 class Feet:
     """Friction coefficients of the feet on the ground: sliding forwards and sliding backwards."""
@@ -63,7 +62,7 @@ class Crawl:
     vpp: float  # V
     stride: float  # m per cycle (mean of the last cycles)
     speed: float  # m/s
-    chord_swing: float  # m, the chord's peak to peak: the stride of a perfect ratchet
+    chord_swing: float  # m, the chord's peak to peak (the stride of a slow ratchet on grippy feet)
     airborne: float  # fraction of the last cycles with the feet off the ground
     failed: bool  # the film broke down during the drive
 

@@ -70,6 +70,12 @@ class CrawlerScene:
         self._f = np.array(f)
         self._stride = np.array(v) / self._f
         self._known: dict[tuple[float, float], float] = {}
+        if model == "friction-physics":  # load the compiled kernels now, not inside the first drive's step
+            from analysis.crawler_model import DEFAULT_FEET, bending, stride
+            from analysis.dynamics import Viscoelastic
+
+            stride(bending(a, Viscoelastic(), 10.0, CRAWLER_REFERENCE_VPP, cycles=2, measured=1, per_cycle=16),
+                   DEFAULT_FEET)
 
     def stride(self, freq: float, vpp: float) -> float:
         """Forward travel per drive cycle (m)."""
