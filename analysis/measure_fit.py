@@ -152,8 +152,11 @@ class _Model:
             v = self.V[(self.run == j) & (self.V > 0)]
             if v.size == 0 or not math.isfinite(vf):
                 continue
-            a = (float(v.max()) - vf) / s
+            top = float(v.max())
+            a = (top - vf) / s
             hi = self.d.observed_failure if self.n_zero == 1 else None  # several runs: survival only (coarser)
+            if hi is not None and hi <= top:
+                hi = None  # no bracket (it broke on the way down): what the run says is that it held to its top
             if hi is None:
                 logp = float(log_ndtr(-a))
             else:
@@ -163,6 +166,10 @@ class _Model:
                 else:
                     la, lb = float(log_ndtr(b)), float(log_ndtr(a))
                 logp = la + math.log1p(-math.exp(min(lb - la, 0.0))) if lb < la else -1e3
+                # as a deviance: against the best any failure voltage could do for this bracket, so that a
+                # narrow bracket (a continuous ramp's one sample step) adds no constant to χ²
+                half = (hi - top) / (HINGE * (hi + top))
+                logp -= math.log(max(math.erf(half / math.sqrt(2.0)), 1e-300))
             out[j] = math.sqrt(max(-2.0 * logp, 0.0))
         return out
 
