@@ -49,7 +49,7 @@ class Viscoelastic:
     relaxation_time: tuple[float, ...] = (0.01, 20.0)
     end_cap_mass: float = 2e-3  # kg
     inertia: float = 1.0
-    support: str = "clamped"  # or "feet": the crawler standing on both end caps (see masses_on_feet)
+    support: str = "clamped"  # or "feet": the crawler standing on both end caps (see masses)
 
 
 # ---- drive: piecewise-linear table, or 0 → Vpp sinusoid V = (Vpp/2)(1 − cos 2πft) ----

@@ -12,7 +12,8 @@ starts the search). Nuisance parameters are fitted beside them, not hidden as co
 Failure is censored data: breakdown scatters about the model's failure voltage (a 3 % σ, as the
 simulated world draws it), and a run says only that it fell between the top intact level and the
 level that broke (or above the top intact level, if none broke). That probability P is one
-likelihood term a run, √(−2 ln P) as a residual; a level above the model's failure voltage is
+likelihood term a run, as a deviance residual √(−2 ln(P/P_best)) (P_best: the most any failure
+voltage could give the bracket); a level above the model's failure voltage is
 compared at the model's failure angle, so the objective stays continuous. (``censoring="hinge"``,
 the earlier rule: a one-sided penalty for each intact level above the model's failure, the observed
 breakdown unused; kept so the two can be measured side by side.)
@@ -116,7 +117,7 @@ class _Model:
         return self.base.with_(**{n: float(np.exp(x)) for n, x in zip(self.free, logp)})
 
     def predict(self, p: np.ndarray):
-        """(model readings, hinge residuals, off-arc mask, analysis) for the full parameter vector."""
+        """(model readings, censoring residuals, off-arc mask, analysis) for the full parameter vector."""
         a = self.actuator(p[:self.n_free])
         z = p[self.n_free:self.n_free + self.n_zero][self.run]
         x = p[self.n_free + self.n_zero:][self.d.position]
@@ -143,7 +144,8 @@ class _Model:
     def _interval(self, vf: float) -> np.ndarray:
         """The breakdown, drawn about the model's failure voltage with a 3 % σ, fell between each run's
         top intact level and the level that broke (or above the top intact level, if none broke): one
-        residual per run, √(−2 ln P), so that the sum of squares is the censored likelihood's."""
+        deviance residual per run, √(−2 ln(P/P_best)), so that the sum of squares is the censored
+        likelihood's up to a constant that does not depend on the parameters."""
         from scipy.special import log_ndtr
 
         out = np.zeros(self.n_zero)
@@ -287,8 +289,9 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     corr = cov[:k, :k] / np.outer(np.maximum(sd[:k], 1e-300), np.maximum(sd[:k], 1e-300))
     m, hinge, off, res = model.predict(sol.x)
     chi2 = float(np.sum(sol.fun**2))
-    dof = int(data.volts.size - k - nz + (data.length is not None)
-              + (nz if censoring == "interval" and data.observed_failure is not None else 0))
+    bracketed = (censoring == "interval" and nz == 1 and data.observed_failure is not None
+                 and data.volts.size > 0 and data.observed_failure > float(data.volts.max()))  # as _interval
+    dof = int(data.volts.size - k - nz + (data.length is not None) + bracketed)
     # a distance prior: a residual and a parameter each; the measured length: a residual; a breakdown
     # bracketed between two levels: a datum
     p = float(stats.chi2.sf(chi2, dof)) if dof > 0 else math.nan

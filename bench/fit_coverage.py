@@ -39,12 +39,14 @@ CASES = {
     "mu_k_start_10x": (["shear_modulus", "spring_rate"], True, 25.0),  # prior μ 10x off the truth
     "mu_k_B0": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], False, 10.0),
     "mu_k_B0_length": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], True, 1.0),  # prior = truth
+    "mu_visco": (["shear_modulus"], False, 10.0),  # a creeping world, fitted by tier 4 (lab fit --dynamics)
 }
 
 
-def bench_text(seed: int, prior_off: bool, factor: float) -> str:
+def bench_text(seed: int, prior_off: bool, factor: float, truth_model: str = "neo-hookean-equilibrium") -> str:
     t = DEFAULT_BENCH.read_text().replace("seed = 1", f"seed = {seed}")
-    t = t.replace("[sim.faults]", "spot_error = 0.2e-3\n\n[sim.truth]\nshear_modulus = 15e3\n\n[sim.faults]")
+    t = t.replace("[sim.faults]", f"spot_error = 0.2e-3\n\n[sim.truth]\nshear_modulus = 15e3\nmodel = \"{truth_model}\""
+                                  "\n\n[sim.faults]")
     if prior_off:  # the measured length lets the run go where the prior's model would refuse it
         # measured as with calipers: the truth plus a seeded 0.5 mm error, the σ the file states
         measured = TRUE_LENGTH + np.random.default_rng(10_000 + seed).normal(0.0, 0.5e-3)
@@ -65,12 +67,18 @@ def one(args) -> dict:
     free, prior_off, factor = CASES[case]
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "run.h5"
-        res = lab_run_in_process(path, bench_text(seed, prior_off, factor))
+        visco = None
+        if case == "mu_visco":
+            from analysis.dynamics import Viscoelastic
+
+            visco = Viscoelastic(inertia=0.0)  # the world's branches (the defaults), held fixed as --dynamics does
+        res = lab_run_in_process(path, bench_text(seed, prior_off, factor, "neo-hookean-viscoelastic" if visco
+                                                  else "neo-hookean-equilibrium"))
         t = time.perf_counter()
         try:
             r, prior = measurement_points(path)
             fit = fit_readings(prior, r, free, profile=len(free) < 3,  # 3: the σ only (profiles take ~5 s)
-                               censoring=censoring)
+                               censoring=censoring, viscoelastic=visco)
         except FitError as exc:
             return {"seed": seed, "error": str(exc)}
         dt = time.perf_counter() - t

@@ -83,12 +83,15 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
             R.append(float(np.mean(vals)))
             N.append(vals.size)
             P.append(pos(int(k)))
-            T.append(float(np.mean(tim[idx][ok[idx]])))
-            resid.append(vals - vals.mean())
+            tv = tim[idx][ok[idx]]
+            T.append(float(np.mean(tv)))
+            # about a straight line in time, not the mean: a creeping film drifts within a level, and that
+            # drift is the model's to explain, not the laser's noise
+            resid.append(vals - np.polyval(np.polyfit(tv - tv.mean(), vals, 1), tv - tv.mean()))
         if not V:
             raise RunFileError(f"{path}: no level with enough valid readings")
         pooled = np.concatenate(resid)
-        noise = float(np.sqrt(np.sum(pooled**2) / max(pooled.size - len(V), 1)))
+        noise = float(np.sqrt(np.sum(pooled**2) / max(pooled.size - 2 * len(V), 1)))
         sig = np.sqrt(noise**2 / np.asarray(N) + floor**2)
     else:  # a continuous ramp: every valid sample of the rise is a point; the noise from the baseline
         first = seg == seg[0] if seg.size else seg.astype(bool)

@@ -129,6 +129,8 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     truth = sim.pop("truth", {}) or {}
     if truth and actuator is not None:  # the simulated world's own actuator; [actuator] stays the user's prior
         model = truth.pop("model", "neo-hookean-equilibrium")
+        from drivers.sim.scene import CRAWLER_MODELS  # a simulated bench's own vocabulary, one place
+
         crawler = truth.pop("crawler", "friction-physics")
         if crawler not in CRAWLER_MODELS:
             found.append(f"sim.truth.crawler: {crawler!r} is not one of {', '.join(map(repr, CRAWLER_MODELS))}")
@@ -164,9 +166,6 @@ def _actuator(act: dict, base_dir: Path | None, found: list[str]) -> Actuator | 
         found.extend(exc.problems)
         return None
 
-
-CRAWLER_MODELS = ("friction-physics", "calibrated-table")
-"""The crawler scene's stride ([sim.truth] crawler): from the physics tier, or the paper's table."""
 
 TRUTH_MODELS = {"neo-hookean-equilibrium": ("neo-hookean", "uniform", "equilibrium"),
                 "gent-equilibrium": ("gent", "uniform", "equilibrium"),

@@ -57,6 +57,7 @@ class BendingScene:
 
 
 CRAWLER_MODELS = ("friction-physics", "calibrated-table")
+"""The crawler scene's stride ([sim.truth] crawler): from the physics tier, or the paper's table."""
 
 
 class CrawlerScene:

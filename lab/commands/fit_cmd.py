@@ -85,16 +85,9 @@ def main(args: argparse.Namespace) -> int:
     free = [x.strip() for x in args.free.split(",") if x.strip()]
     visco = None
     if args.dynamics == "viscoelastic":
-        from analysis.dynamics import Viscoelastic
+        from .model_cmd import viscoelastic_from
 
-        from .model_cmd import _floats
-
-        visco = Viscoelastic(_floats(args.modulus_ratios, "--modulus-ratios"),
-                             _floats(args.relaxation_times, "--relaxation-times"), inertia=0.0)
-        if len(visco.modulus_ratio) != len(visco.relaxation_time) or any(t <= 0 for t in visco.relaxation_time) \
-                or any(b < 0 for b in visco.modulus_ratio):
-            from analysis.errors import InputError
-            raise InputError("--relaxation-times and --modulus-ratios: one τ > 0 per ratio >= 0")
+        visco = viscoelastic_from(args, inertia=0.0)
         if args.compare:
             from analysis.errors import InputError
             raise InputError("--compare ranks the film models at equilibrium; run --dynamics viscoelastic on its own")

@@ -58,16 +58,29 @@ def _floats(text: str, what: str) -> tuple[float, ...]:
         raise InputError(f"{what}: comma-separated numbers, got {text!r}") from None
 
 
+def viscoelastic_from(args, inertia: float = 1.0):
+    """The Maxwell branches (and end cap) of --modulus-ratios, --relaxation-times, --end-cap-mass,
+    checked here so that a bad list is exit 2 before anything runs."""
+    from analysis.dynamics import Viscoelastic
+
+    betas = _floats(args.modulus_ratios, "--modulus-ratios")
+    taus = _floats(args.relaxation_times, "--relaxation-times")
+    cap = getattr(args, "end_cap_mass", 2e-3)
+    if len(betas) != len(taus) or any(not (t > 0 and math.isfinite(t)) for t in taus) \
+            or any(not (b >= 0 and math.isfinite(b)) for b in betas) or not (cap >= 0 and math.isfinite(cap)):
+        raise InputError("--relaxation-times and --modulus-ratios: one τ > 0 per ratio >= 0; --end-cap-mass >= 0, "
+                         f"got {args.relaxation_times!r}, {args.modulus_ratios!r}, {cap!r}")
+    return Viscoelastic(betas, taus, end_cap_mass=cap, inertia=inertia)
+
+
 def run_dynamics(args, a) -> int:
     """--dynamics viscoelastic: θ(t) for the drive, and optionally the frequency response."""
-    from analysis.dynamics import Viscoelastic, frequency_response, simulate
+    from analysis.dynamics import frequency_response, simulate
 
     if not args.drive:
         raise InputError("--dynamics viscoelastic needs --drive (sine:20Hz:6kV or hold:4kV:60)")
     parts = args.drive.split(":")
-    v = Viscoelastic(_floats(args.modulus_ratios, "--modulus-ratios"), _floats(args.relaxation_times,
-                                                                               "--relaxation-times"),
-                     end_cap_mass=args.end_cap_mass)
+    v = viscoelastic_from(args)
     usage = f"--drive: sine:<f>Hz:<Vpp> or hold:<V>:<s> with f, Vpp and s > 0, got {args.drive!r}"
     try:
         if parts[0] == "sine" and len(parts) == 3 and parts[1].lower().endswith("hz"):
@@ -119,10 +132,8 @@ def run_dynamics(args, a) -> int:
 def run_crawl(args, a) -> int:
     """--crawl: stride and speed of the crawler at each frequency, from the physics tier."""
     from analysis.crawler_model import DEFAULT_FEET, PAPER_SPEEDS, Feet, bending, fit_feet, stride
-    from analysis.dynamics import Viscoelastic
 
-    v = Viscoelastic(_floats(args.modulus_ratios, "--modulus-ratios"),
-                     _floats(args.relaxation_times, "--relaxation-times"), end_cap_mass=args.end_cap_mass)
+    v = viscoelastic_from(args)
     freqs = _floats(args.crawl, "--crawl")
     vpp = parse_voltage(args.crawl_vpp)
     if not freqs or any(not (f > 0 and math.isfinite(f)) for f in freqs) or not vpp > 0:
@@ -193,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
         from .scene_tier import run_scene
 
         return run_scene(args)
-    a = TABLE1 if args.preset else _actuator_or_bench(args.actuator)
+    a = TABLE1 if args.preset else actuator_and_bench(args.actuator)[0]
     if args.crawl:
         return run_crawl(args, a)
     if args.dynamics == "viscoelastic":
@@ -226,8 +237,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _actuator_or_bench(path: str):
-    """An actuator file's [actuator], or a bench file's (one with a [bench] table)."""
+def actuator_and_bench(path: str):
+    """(the actuator, the bench config or None): a bench file's (one with a [bench] table), else an
+    actuator file's [actuator]."""
     import tomllib
     from pathlib import Path
 
@@ -238,8 +250,9 @@ def _actuator_or_bench(path: str):
     if is_bench:
         from lab.config import load_bench
 
-        return load_bench(path).actuator
-    return load_actuator(path)
+        cfg = load_bench(path)
+        return cfg.actuator, cfg
+    return load_actuator(path), None
 
 
 def format_table(r: Analysis, label: str) -> str:

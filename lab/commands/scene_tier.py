@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 from analysis.errors import InputError
 from lab.units import deg
@@ -11,44 +12,32 @@ from lab.units import deg
 def run_scene(args) -> int:
     """Every tier's error against the richest on the protocol's readings, its cost, and the cheapest
     the laser cannot tell from the richest."""
-    import tomllib
-    from pathlib import Path
-
-    from analysis.actuator import load_actuator
-    from analysis.dynamics import Viscoelastic
+    from analysis.curve import analyse
     from analysis.tiers import choose
     from protocols.load import load_protocol
     from protocols.plan import compile_plan
 
     from ..api import resolve_protocol
-    from ..config import load_bench
     from ..scenes import scene_of_plan
-    from .model_cmd import _floats
+    from .model_cmd import actuator_and_bench, viscoelastic_from
 
     if args.actuator is None:
         raise InputError("--protocol needs a bench or actuator file (its laser and actuator)")
-    try:
-        is_bench = "bench" in tomllib.loads(Path(args.actuator).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        is_bench = False
+    a, cfg = actuator_and_bench(args.actuator)
     surface, noise = "active", None
-    if is_bench:
-        cfg = load_bench(args.actuator)
-        a, surface = cfg.actuator, cfg.laser["surface"]
-        noise = cfg.sim.get("laser_noise", 0.5e-6) if cfg.kind == "simulated" else None
-    else:
-        a = load_actuator(args.actuator)
+    if cfg is not None:
+        surface = cfg.laser["surface"]
+        noise = cfg.sim["laser_noise"] if cfg.kind == "simulated" else None
     if args.laser_noise is not None:
         noise = args.laser_noise * 1e-6
     if noise is None:
         raise InputError("--laser-noise (µm rms per sample) is needed: a hardware bench does not say it")
+    if args.spot is not None and not (args.spot > 0 and math.isfinite(args.spot)):
+        raise InputError(f"--spot: mm from the clamp, > 0, got {args.spot!r}")
     protocol, _ = load_protocol(resolve_protocol(args.protocol))
-    from analysis.curve import analyse
-
     spot = args.spot * 1e-3 if args.spot is not None else 0.5 * analyse(a).length
     scene = scene_of_plan(compile_plan(protocol), noise, surface, spot=spot)
-    v = Viscoelastic(_floats(args.modulus_ratios, "--modulus-ratios"), _floats(args.relaxation_times,
-                                                                               "--relaxation-times"))
+    v = viscoelastic_from(args)
     doc = choose(a, scene, v)
     doc.update(protocol=protocol.name, laser_noise=noise, readings=int(scene.volts.size))
     doc["units"].update(laser_noise="m")

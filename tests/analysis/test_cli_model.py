@@ -134,3 +134,15 @@ def test_the_crawler_from_physics_from_the_command_line():
     assert bad.returncode == 2 and "mu_forward < mu_backward" in bad.stderr and "Traceback" not in bad.stderr
     bad = lab("model", bench, "--crawl", "10,-1")
     assert bad.returncode == 2 and "--crawl" in bad.stderr
+
+
+def test_bad_branch_and_scene_options_are_exit_2_before_anything_runs():
+    from lab.config import BENCHES
+
+    bench = str(BENCHES / "simulated.toml")
+    for args, words in (((bench, "--crawl", "10", "--relaxation-times", "0.01"), "one τ > 0 per ratio"),
+                        ((bench, "--protocol", "bending_ramp_2_6kV", "--spot", "-3"), "--spot"),
+                        ((bench, "--protocol", "bending_ramp_2_6kV", "--laser-noise", "0"), "laser noise"),
+                        ((bench, "--protocol", "bending_ramp_2_6kV", "--modulus-ratios", "1,-1"), "ratio >= 0")):
+        p = lab("model", *args)
+        assert p.returncode == 2 and words in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from analysis.crawler_model import (DEFAULT_FEET, G, PAPER_SPEEDS, Bending, Feet, arch, bending, crawl, fit_feet,
+from analysis.crawler_model import (DEFAULT_FEET, G, Bending, Feet, arch, bending, crawl, fit_feet,
                                     ratchet, stride)
 from analysis.dynamics import Viscoelastic
 from analysis.errors import InputError
@@ -123,4 +123,3 @@ def test_bad_crawler_input_is_a_clear_error():
 def test_the_ratchet_kernel_fills_what_it_is_given():
     x = ratchet(1e-4, np.zeros(11), np.ones(11), 0.04, 0.1, 0.5, np.full(11, np.nan))
     assert np.all(x == 0.0)  # no chord change, nothing moves
-    assert PAPER_SPEEDS[0] == (10.0, 15e-3)
