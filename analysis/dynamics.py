@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from .gent import f_over_delta, f_prime
+from .layers import branch_force, force as layer_force, slot
 
 RHO_STEEL = 7850.0  # kg/m³, the spring
 RHO_VHB = 960.0  # kg/m³, VHB 4910 (3M's data sheet value; not measured here)
@@ -69,8 +70,15 @@ def _volts(t, kind, tk, vk, vpp, freq):
 
 @njit(cache=True, error_model="numpy")
 def _force(d, xis, q, p, betas):
-    """f(λ) + Σ h_k(λ, ξ_k) − qλ (dimensionless) and its λ-derivative."""
+    """f(λ) + Σ h_k(λ, ξ_k) − qλ (dimensionless) and its λ-derivative; per layer (p[12] = 1) the
+    layers' f and electrical load with one branch state per layer and half (analysis.layers)."""
     l1, S0, ak, aB, l2, Jm = p[0], p[1], p[2], p[3], p[4], p[5]
+    if p[12] > 0.0:
+        N, c, kappa = int(p[13]), p[14], p[15]
+        f, E, df, dE = layer_force(d, l1, N, c, kappa, ak, aB, l2, Jm)
+        qe = q / p[8]  # q carries S1; the layers' load is Φ̃² λ2p² E(δ), E = S1 λ when κ = 0
+        Fb, dFb = branch_force(d, xis, betas, l1, N, c, kappa)
+        return f - qe * E + Fb, df - qe * dE + dFb
     lam = l1 + d
     F = d * f_over_delta(d, l1, S0, ak, aB, l2, Jm) - q * lam
     dF = f_prime(lam, S0, ak, aB, l2, Jm) - q
@@ -104,27 +112,33 @@ def _massless_delta(xis, q, p, betas, guess):
 
 @njit(cache=True, error_model="numpy")
 def _rhs(t, y, out, p, betas, taus, kind, tk, vk, vpp, freq):
-    """With inertia y = (δ, δ̇, ξ_1..ξ_K); massless y = (ξ_1..ξ_K, δ), δ carried (solved), not integrated."""
+    """With inertia y = (δ, δ̇, ξ...); massless y = (ξ..., δ), δ carried (solved), not integrated. The ξ
+    are one per branch (uniform), or per branch and layer slot, branch-major (per layer)."""
     V = _volts(t, kind, tk, vk, vpp, freq)
     q = (V / p[7]) ** 2 * p[4] * p[4] * p[8]
     K = betas.size
     if p[11] > 0.0:
+        nx = y.size - 2
         d = y[0]
-        xis = y[2:2 + K]
+        xis = y[2:]
         F, _ = _force(d, xis, q, p, betas)
         out[0] = y[1]
         out[1] = -p[10] * F  # C / M_λ
         off = 2
     else:
-        xis = y[0:K]
-        d = _massless_delta(xis, q, p, betas, y[K])
-        y[K] = d
-        out[K] = 0.0
+        nx = y.size - 1
+        xis = y[0:nx]
+        d = _massless_delta(xis, q, p, betas, y[nx])
+        y[nx] = d
+        out[nx] = 0.0
         off = 0
     lam = p[0] + d
-    for k in range(K):
-        le = lam / y[off + k]
-        out[off + k] = y[off + k] * (le * le - 1.0 / (le * le)) / (4.0 * taus[k])
+    L = nx // K if K else 0
+    for i in range(nx):
+        if p[12] > 0.0:
+            lam, _, _ = slot(i % L, d, p[0], int(p[13]), p[14], p[15])
+        le = lam / y[off + i]
+        out[off + i] = y[off + i] * (le * le - 1.0 / (le * le)) / (4.0 * taus[i // L])
 
 
 # Dormand–Prince 5(4) tableau
@@ -157,7 +171,7 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
     while j < t_out.size and t_out[j] <= 0.0:
         out_y[j] = y
         j += 1
-    K = betas.size
+    K = n - 1  # the massless δ's place in y (the ξ come first)
     di = 0 if p[11] > 0.0 else K  # where δ sits in y
     _rhs(t, y, k[0], p, betas, taus, kind, tk, vk, vpp, freq)
     while t < t_end:
@@ -203,7 +217,7 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
             # breakdown: the true field Φ λ λ2p / d0 reaches Ec  ⇔  Φ̃ λ λ2p ≥ Ẽc
             d = y[di]
             V = _volts(t, kind, tk, vk, vpp, freq)
-            if abs(V) / p[7] * (p[0] + d) * p[4] >= ect or p[0] + d >= p[0] + p[9]:
+            if abs(V) / p[7] * (p[0] + p[6] * d) * p[4] >= ect or p[0] + d >= p[0] + p[9]:
                 for jj in range(j, t_out.size):
                     for i in range(n):
                         out_y[jj, i] = math.nan
@@ -223,7 +237,7 @@ class Trajectory:
     voltage: np.ndarray  # V
     angle: np.ndarray  # rad (NaN after failure)
     lam: np.ndarray  # λ1b
-    xi: np.ndarray  # the branches' viscous stretches, one column each
+    xi: np.ndarray  # the branches' viscous stretches, one column each (per layer: each branch's 2N + 3 slots)
     failure_time: float  # s, NaN if the film survived
     steps: int
     rejected: int
@@ -246,12 +260,12 @@ def masses(a) -> tuple[float, float]:
     return m, m * La * La / 20.0
 
 
-def _params(a, v: Viscoelastic, material: str) -> tuple[np.ndarray, float]:
+def _params(a, v: Viscoelastic, material: str, layers: str = "uniform") -> tuple[np.ndarray, float]:
     from .curve import analyse, gent_limit
 
     Jm = gent_limit(a) if material == "gent" else NEO_HOOKEAN_JM
-    res = analyse(a, (), material)
-    La = res.length
+    res = analyse(a, (), material, layers)
+    La = analyse(a, (), material).length
     m, I_act = masses(a)
     if v.support == "feet":
         I = v.inertia * I_act * 20.0 / 120.0  # see masses: on its feet only the arch moves (m La²/120)
@@ -260,16 +274,26 @@ def _params(a, v: Viscoelastic, material: str) -> tuple[np.ndarray, float]:
     M = I * a.angle_scale ** 2
     C = a.shear_modulus * a.L1 * a.L2 * a.film_thickness
     dc = res.modes["STRETCH"].lam - res.lambda_1i
-    p = np.array([res.lambda_1i, a.S0, a.alpha_k, a.alpha_B, a.prestretch_circ, Jm, 0.0,
-                  a.voltage_scale, a.S1, dc, C / M if M > 0 else 0.0, 1.0 if M > 0 else 0.0, 0.0])
+    N = a.active_layers
+    per_layer = layers == "per-layer"
+    p = np.array([res.lambda_1i, a.S0, a.alpha_k, a.alpha_B, a.prestretch_circ, Jm,
+                  1.0 + (0.5 * N * a.c if per_layer else 0.0),  # the outermost field layer: λ1i + p[6] δ
+                  a.voltage_scale, a.S1, dc, C / M if M > 0 else 0.0, 1.0 if M > 0 else 0.0,
+                  1.0 if per_layer else 0.0, N, a.c, 1.0])
     return p, res.lambda_1i
 
 
+def _slots(a, layers: str) -> int:
+    """Branch states per branch: 1 uniform, 2N + 3 per layer (analysis.layers.slot)."""
+    return 2 * a.active_layers + 3 if layers == "per-layer" else 1
+
+
 def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: float = 1e-10,
-             breakdown: bool = True) -> Trajectory:
+             breakdown: bool = True, layers: str = "uniform") -> Trajectory:
     """θ(t) at the times ``t`` (s, increasing from 0) for ``drive``: ("sine", Vpp, f) — 0 → Vpp at f —
     or ("table", times, volts) — piecewise linear. The actuator starts at rest at 0 V. ``breakdown``
-    False: electrical breakdown does not end the run (only the stretch bound does)."""
+    False: electrical breakdown does not end the run (only the stretch bound does). ``layers``
+    "per-layer": each layer's own stretch (tier 3) with its own branch states — the richest model."""
     from .errors import InputError
 
     t = np.ascontiguousarray(t, dtype=float)
@@ -281,8 +305,11 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
         raise InputError("viscoelastic: one relaxation_time > 0 per modulus_ratio >= 0; inertia, end_cap_mass >= 0")
     if v.support not in ("clamped", "feet"):
         raise InputError(f"viscoelastic support: 'clamped' or 'feet', got {v.support!r}")
-    p, l1 = _params(a, v, material)
+    if layers not in ("uniform", "per-layer"):
+        raise InputError(f"layers: 'uniform' or 'per-layer', got {layers!r}")
+    p, l1 = _params(a, v, material, layers)
     K = betas.size
+    nx = K * _slots(a, layers)
     if drive[0] == "sine":
         kind, tk, vk, vpp, freq = 1, np.zeros(1), np.zeros(1), float(drive[1]), float(drive[2])
     elif drive[0] == "table":
@@ -292,7 +319,7 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
     else:
         raise InputError(f"drive: 'sine' or 'table', got {drive[0]!r}")
     inertial = p[11] > 0
-    y0 = np.concatenate([[0.0, 0.0], np.full(K, l1)]) if inertial else np.concatenate([np.full(K, l1), [0.0]])
+    y0 = np.concatenate([[0.0, 0.0], np.full(nx, l1)]) if inertial else np.concatenate([np.full(nx, l1), [0.0]])
     atol = np.full(y0.size, 1e-13)
     if inertial:
         atol[1] = 1e-13 * max(1.0, math.sqrt(p[10]))
@@ -301,14 +328,14 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
     h0 = min(1e-4 * period, 1e-3 * float(taus.min()) if K else 1.0, 1e-5)
     tf, acc, rej = integrate(p, betas, taus, y0, t, kind, tk, vk, vpp, freq, rtol, atol,
                              a.breakdown_field_tilde if breakdown else math.inf, out, h0)
-    d = out[:, 0] if inertial else out[:, K]
-    xi = out[:, 2:2 + K] if inertial else out[:, :K]
+    d = out[:, 0] if inertial else out[:, nx]
+    xi = out[:, 2:] if inertial else out[:, :nx]
     volts = np.array([_volts(x, kind, tk, vk, vpp, freq) for x in t])
     return Trajectory(t, volts, d * a.angle_scale, l1 + d, xi, float(tf), int(acc), int(rej))
 
 
 def frequency_response(a, v: Viscoelastic, freqs, vpp: float, cycles: int = 12, material: str = "neo-hookean",
-                       rtol: float = 1e-9) -> list[dict]:
+                       rtol: float = 1e-9, layers: str = "uniform") -> list[dict]:
     """Per drive frequency: the angle's peak-to-peak over the last cycle, and the phase lag (deg) of
     its fundamental behind the drive's, once the start-up transient has had ``cycles`` − 1 cycles."""
     from .errors import InputError
@@ -319,7 +346,7 @@ def frequency_response(a, v: Viscoelastic, freqs, vpp: float, cycles: int = 12, 
     for f in freqs:
         n = 256
         t = np.linspace(0.0, cycles / f, cycles * n + 1)
-        tr = simulate(a, v, t, ("sine", vpp, f), material, rtol)
+        tr = simulate(a, v, t, ("sine", vpp, f), material, rtol, layers=layers)
         last = slice(-n - 1, None)
         th, tt = tr.angle[last], tr.time[last]
         ref = -np.cos(2 * np.pi * f * tt)  # the drive's fundamental
@@ -336,12 +363,12 @@ class Stepper:
     its truth is viscoelastic. Each step integrates the same equations as ``simulate`` (DP5 with
     step control, rtol 1e-10) under a drive linear across the step; breakdown is the caller's."""
 
-    def __init__(self, a, v: Viscoelastic, material: str = "neo-hookean"):
+    def __init__(self, a, v: Viscoelastic, material: str = "neo-hookean", layers: str = "uniform"):
         massless = Viscoelastic(v.modulus_ratio, v.relaxation_time, v.end_cap_mass, 0.0, v.support)
-        self.p, l1 = _params(a, massless, material)
+        self.p, l1 = _params(a, massless, material, layers)
         self.betas = np.asarray(v.modulus_ratio, float).reshape(-1)
         self.taus = np.asarray(v.relaxation_time, float).reshape(-1)
-        self.K = self.betas.size
+        self.K = self.betas.size * _slots(a, layers)  # δ's place in y
         self.y = np.concatenate([np.full(self.K, l1), [0.0]])
         self.scale = a.angle_scale
         self._atol = np.full(self.K + 1, 1e-13)
@@ -368,7 +395,7 @@ class Stepper:
 
 
 def angles_at(a, v: Viscoelastic, times, drive_t, drive_v, material: str = "neo-hookean",
-              rtol: float = 1e-9, breakdown: bool = True) -> tuple[np.ndarray, float]:
+              rtol: float = 1e-9, breakdown: bool = True, layers: str = "uniform") -> tuple[np.ndarray, float]:
     """The massless viscoelastic angle (rad) at ``times`` (s, any order) for a piecewise-linear drive
     (``drive_t`` s, ``drive_v`` V), and the time the run ended (breakdown, or the stretch bound; NaN
     if neither): what a fit compares with a run's readings (a slow staircase: the inertia, a matter
@@ -377,7 +404,7 @@ def angles_at(a, v: Viscoelastic, times, drive_t, drive_v, material: str = "neo-
     order = np.argsort(times)
     ts = np.concatenate([[0.0], np.maximum(times[order], 0.0)])
     massless = Viscoelastic(v.modulus_ratio, v.relaxation_time, v.end_cap_mass, 0.0, v.support)
-    tr = simulate(a, massless, ts, ("table", drive_t, drive_v), material, rtol, breakdown)
+    tr = simulate(a, massless, ts, ("table", drive_t, drive_v), material, rtol, breakdown, layers)
     out = np.empty(times.size)
     out[order] = tr.angle[1:]
     return out, tr.failure_time

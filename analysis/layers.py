@@ -180,3 +180,35 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
         slope = E / dr if dr > 0 else 0.0  # dδ/dq = E / r′
         d, q_prev = x, q
     return dc
+
+
+# ---- tier 3 with tier 4: one Maxwell branch state per layer and half (analysis.dynamics) ----
+@njit(cache=True, error_model="numpy")
+def slot(j, d, l1, N, c, kappa):
+    """(λ, weight 1 + nc, dλ/dδ) of branch slot j: j = 0..N+1 the active half's layer n = j, j = N+2..2N+2
+    the concave half's layer n = j − N − 1 (its layer 0 never moves: no slot). 2N + 3 slots."""
+    if j < N + 2:
+        s = kappa * j * 0.5 * c
+        return l1 + (1.0 + s) * d, 1.0 + j * c, 1.0 + s
+    n = j - N - 1
+    s = kappa * n * 0.5 * c
+    return l1 - s * d, 1.0 + n * c, -s
+
+
+@njit(cache=True, error_model="numpy")
+def branch_force(d, xis, betas, l1, N, c, kappa):
+    """Σ over branches k and slots j of w_j λ'_j β_k (λe − λe⁻³)/ξ (λe = λ_j/ξ), and its δ-derivative:
+    the uniform model's S0 β (λe − λe⁻³)/ξ when κ = 0 (every active slot at λ, the concave ones still)."""
+    L = 2 * N + 3
+    F = 0.0
+    dF = 0.0
+    for k in range(betas.size):
+        for j in range(L):
+            lam, w, dl = slot(j, d, l1, N, c, kappa)
+            if dl == 0.0:
+                continue
+            xi = xis[k * L + j]
+            le = lam / xi
+            F += w * dl * betas[k] * (le - 1.0 / (le * le * le)) / xi
+            dF += w * dl * dl * betas[k] * (1.0 + 3.0 / (le * le * le * le)) / (xi * xi)
+    return F, dF

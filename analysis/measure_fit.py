@@ -112,6 +112,7 @@ class _Model:
         self.V = np.asarray(data.volts, float)
         self.run = np.zeros(self.V.size, dtype=int) if data.run is None else np.asarray(data.run, int)
         self.n_zero = int(self.run.max()) + 1 if self.run.size else 1
+        self._angles: dict[bytes, tuple] = {}  # the physics at recent parameters (see _physics)
 
     def actuator(self, logp: np.ndarray) -> Actuator:
         return self.base.with_(**{n: float(np.exp(x)) for n, x in zip(self.free, logp)})
@@ -121,9 +122,25 @@ class _Model:
         a = self.actuator(p[:self.n_free])
         z = p[self.n_free:self.n_free + self.n_zero][self.run]
         x = p[self.n_free + self.n_zero:][self.d.position]
-        res = analyse(a, self.V, self.material, self.layers)
+        res, theta = self._physics(p[:self.n_free], a)
         vf = res.failure.voltage
         above = self.V > vf
+        defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
+        if self.censoring == "hinge":
+            hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
+        else:
+            hinge = self._interval(vf)
+        return z + self.d.sign * defl, hinge, ~on & (theta > 0), res
+
+    def _physics(self, logp: np.ndarray, a: Actuator):
+        """(analysis, angle at each point) for the physical parameters. Kept for the last few: a
+        finite-difference column of a nuisance (a zero, a spot distance) leaves them unchanged, and
+        tier 4 integrates the whole run for each (the same inputs give the same numbers)."""
+        key = np.ascontiguousarray(logp, float).tobytes()
+        hit = self._angles.get(key)
+        if hit is not None:
+            return hit
+        res = analyse(a, self.V, self.material, self.layers)
         if self.visco is None:
             theta = np.where(np.isfinite(res.angle), res.angle, res.failure.angle)
         else:  # tier 4: the angle when each point was read, after the run's whole voltage history; the
@@ -132,14 +149,12 @@ class _Model:
             from .dynamics import angles_at
 
             theta, _ = angles_at(a, self.visco, self.d.times, self.d.drive[0], self.d.drive[1], self.material,
-                                 rtol=1e-10, breakdown=False)
+                                 rtol=1e-10, breakdown=False, layers=self.layers)
             theta = np.where(np.isfinite(theta), theta, res.failure.angle)  # past the stretch bound
-        defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
-        if self.censoring == "hinge":
-            hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
-        else:
-            hinge = self._interval(vf)
-        return z + self.d.sign * defl, hinge, ~on & (theta > 0), res
+        if len(self._angles) >= 8:
+            self._angles.pop(next(iter(self._angles)))
+        self._angles[key] = (res, theta)
+        return res, theta
 
     def _interval(self, vf: float) -> np.ndarray:
         """The breakdown, drawn about the model's failure voltage with a 3 % σ, fell between each run's
@@ -215,8 +230,6 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     if viscoelastic is not None:
         if data.times is None or data.drive is None or data.run is not None:
             raise FitError("--dynamics viscoelastic needs one run's reading times and voltage history")
-        if layers != "uniform":
-            raise FitError("--dynamics viscoelastic is built on uniform layers (tier 4 has no per-layer form)")
     if material == "gent" and base.gent_limit is None:
         from .curve import gent_limit
         base = base.with_(gent_limit=gent_limit(base))
@@ -268,13 +281,16 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     # finite differences of tier 4 step far above that (1e-5 against rtol 1e-10), or its Jacobian is noise
     ds, ds_profile = (1e-8, 1e-7) if viscoelastic is None else (1e-5, 1e-5)
     best = None
-    for _, logp, z in picks:
+    for _, logp, z in picks:  # each basin's floor, loosely; then the best one to the last digits
         x0 = np.concatenate([logp, z, data.distances])
         sol = optimize.least_squares(model.residuals, x0, bounds=(lo, hi), method="trf", x_scale=xs,
-                                     diff_step=ds, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * x0.size)
+                                     diff_step=ds, xtol=1e-6, ftol=1e-6, gtol=1e-6, max_nfev=50 * x0.size)
         if best is None or sol.cost < best.cost:
             best = sol
-    sol = best
+    sol = optimize.least_squares(model.residuals, best.x, bounds=(lo, hi), method="trf", x_scale=xs,
+                                 diff_step=ds, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * best.x.size)
+    if sol.cost > best.cost:
+        sol = best
     J = sol.jac
     sv = np.linalg.svd(J, compute_uv=False)
     if sv[-1] <= 1e-9 * sv[0]:

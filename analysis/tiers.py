@@ -3,9 +3,8 @@ readings, its measured cost, and the cheapest whose error the measurement cannot
 
 A scene is what a run reads: the voltage, time and spot distance of each reading, the laser's 1σ
 for it, and the voltage history (tier 4 has memory). The richest model is Gent, per layer,
-viscoelastic; tier 4 is built on uniform layers, so the richest angle is the per-layer Gent
-equilibrium plus the Gent film's viscoelastic departure from its own equilibrium (additive to first
-order: stated, not measured). The resolution of a reading, as an angle, is the laser's σ over the
+viscoelastic: every layer and half with its own stretch and its own branch states (tier 3 with
+tier 4). The resolution of a reading, as an angle, is the laser's σ over the
 reading's sensitivity to the angle at that spot (d reading/dθ from the exact outline).
 """
 
@@ -23,9 +22,10 @@ from .geometry import deflection
 
 TIERS = (("neo-hookean", "uniform", "equilibrium"), ("gent", "uniform", "equilibrium"),
          ("neo-hookean", "per-layer", "equilibrium"), ("gent", "per-layer", "equilibrium"),
-         ("neo-hookean", "uniform", "viscoelastic"), ("gent", "uniform", "viscoelastic"))
-"""Every tier `lab model` and `lab fit` can run: (material, layers, dynamics). The richest, Gent per
-layer viscoelastic, is composed from three of them (see the module's docstring) and reported last."""
+         ("neo-hookean", "uniform", "viscoelastic"), ("gent", "uniform", "viscoelastic"),
+         ("neo-hookean", "per-layer", "viscoelastic"), ("gent", "per-layer", "viscoelastic"))
+"""Every tier `lab model` and `lab fit` can run: (material, layers, dynamics), the richest last."""
+RICHEST = TIERS[-1]
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,8 @@ def tier_angles(a, scene: Scene, tier: tuple[str, str, str], v: Viscoelastic) ->
     res = analyse(a, scene.volts, material, layers)
     if dynamics == "equilibrium":
         return res.angle
-    th, _ = angles_at(a, v, scene.times, scene.drive[0], scene.drive[1], material, rtol=1e-9, breakdown=False)
+    th, _ = angles_at(a, v, scene.times, scene.drive[0], scene.drive[1], material, rtol=1e-9, breakdown=False,
+                      layers=layers)
     return np.where(np.isfinite(res.angle), th, np.nan)
 
 
@@ -79,11 +80,8 @@ def choose(a, scene: Scene, v: Viscoelastic | None = None) -> dict:
     for tier in TIERS:
         th, cost = _timed(lambda t=tier: tier_angles(a, scene, t, v))
         rows[tier] = (th, cost)
-    rich = rows[("gent", "per-layer", "equilibrium")][0] + (rows[("gent", "uniform", "viscoelastic")][0]
-                                                            - rows[("gent", "uniform", "equilibrium")][0])
+    rich = rows[RICHEST][0]
     res_angle = resolution(a, scene, rich)
-    rows[("gent", "per-layer", "viscoelastic")] = (rich, sum(rows[t][1] for t in (
-        ("gent", "per-layer", "equilibrium"), ("gent", "uniform", "viscoelastic"), ("gent", "uniform", "equilibrium"))))
     out = []
     for tier, (th, cost) in rows.items():
         both = np.isfinite(th) & np.isfinite(rich)
@@ -100,7 +98,6 @@ def choose(a, scene: Scene, v: Viscoelastic | None = None) -> dict:
     return {"tiers": out, "chosen": chosen,
             "resolution_angle": {"min": float(finite.min()) if finite.size else None,
                                  "median": float(np.median(finite)) if finite.size else None},
-            "richest": "Gent per layer, viscoelastic (per-layer Gent equilibrium + the Gent film's viscoelastic "
-                       "departure; additive to first order)",
+            "richest": "Gent per layer, viscoelastic (each layer and half its own stretch and branch states)",
             "branches": {"modulus_ratio": list(v.modulus_ratio), "relaxation_time": list(v.relaxation_time)},
             "units": {"seconds": "s", "angle_error_max": "rad", "resolution_angle": "rad"}}

@@ -6,6 +6,7 @@ Scenes (the shipped simulated bench's actuator, the laser at its 0.5 µm): the s
 continuous ramp, the gripper's holds (spot at 35 mm) — each tier's time for the scene's readings
 and its largest angle error against the richest (analysis.tiers) — and the crawler at 10, 15,
 20 Hz: the stride from the equilibrium angle (no branches, no inertia) against tier 4 on its feet.
+And what the richest would be off by if composed additively from three cheaper tiers.
 Tier 4's hard cases: a fast branch τ from 1e-5 s to 1 s under the 20 Hz, 0-6 kV drive: time per
 simulated second and the error against the independent Radau integration of tests/analysis.
 """
@@ -23,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.crawler_model import DEFAULT_FEET, bending, stride  # noqa: E402
 from analysis.dynamics import Viscoelastic, simulate  # noqa: E402
-from analysis.tiers import choose  # noqa: E402
+from analysis.tiers import choose, resolution, tier_angles  # noqa: E402
 from lab.config import BENCHES, load_bench  # noqa: E402
 from lab.scenes import scene_of_plan  # noqa: E402
 from protocols.load import library_protocol, protocol_from_toml  # noqa: E402
@@ -44,6 +45,26 @@ def scenes() -> None:
                   f"{math.degrees(t['angle_error_max']):.3g}° | {'fails apart' if r is None else f'{r:.3g}'} |")
         c = doc["chosen"]
         print(f"| {name} | chosen: {c['material']}, {c['layers']}, {c['dynamics']} | | | |")
+    additive(cfg)
+
+
+def additive(cfg) -> None:
+    """What composing the richest would cost: the per-layer Gent equilibrium plus the uniform Gent
+    film's viscoelastic departure, against the richest built as one model (each layer its branches)."""
+    a, v = cfg.actuator, Viscoelastic()
+    print("\n| scene | per-layer eq. + uniform visco. departure, vs the richest | / resolution |")
+    print("|---|---|---|")
+    for name in ("bending_ramp_2_6kV", "bending_ramp_continuous", "gripper_holds"):
+        plan = compile_plan(protocol_from_toml(library_protocol(name).read_text()))
+        sc = scene_of_plan(plan, 0.5e-6, cfg.laser["surface"], spot=0.035)
+        rich = tier_angles(a, sc, ("gent", "per-layer", "viscoelastic"), v)
+        comp = (tier_angles(a, sc, ("gent", "per-layer", "equilibrium"), v)
+                + tier_angles(a, sc, ("gent", "uniform", "viscoelastic"), v)
+                - tier_angles(a, sc, ("gent", "uniform", "equilibrium"), v))
+        ok = np.isfinite(rich) & np.isfinite(comp)
+        d = np.abs(comp - rich)[ok]
+        r = d / resolution(a, sc, rich)[ok]
+        print(f"| {name} | {math.degrees(d.max()):.3g}° | {r.max():.3g} |")
 
 
 def crawler() -> None:

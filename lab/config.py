@@ -172,9 +172,11 @@ TRUTH_MODELS = {"neo-hookean-equilibrium": ("neo-hookean", "uniform", "equilibri
                 "neo-hookean-per-layer-equilibrium": ("neo-hookean", "per-layer", "equilibrium"),
                 "gent-per-layer-equilibrium": ("gent", "per-layer", "equilibrium"),
                 "neo-hookean-viscoelastic": ("neo-hookean", "uniform", "viscoelastic"),
-                "gent-viscoelastic": ("gent", "uniform", "viscoelastic")}
+                "gent-viscoelastic": ("gent", "uniform", "viscoelastic"),
+                "neo-hookean-per-layer-viscoelastic": ("neo-hookean", "per-layer", "viscoelastic"),
+                "gent-per-layer-viscoelastic": ("gent", "per-layer", "viscoelastic")}
 """The simulated world's model ([sim.truth] model): the film material, the layers and the dynamics it
-solves with (tier 4 is built on uniform layers: there is no per-layer viscoelastic world)."""
+solves with; "gent-per-layer-viscoelastic" is the richest."""
 
 
 def _report(source: str, found: list[str]) -> str:

@@ -95,7 +95,7 @@ class SimulatedBench:
         if settings.truth_dynamics == "viscoelastic":
             from analysis.dynamics import Stepper, Viscoelastic
 
-            self.visco = Stepper(a, Viscoelastic(), self.s.truth_material)
+            self.visco = Stepper(a, Viscoelastic(), self.s.truth_material, self.s.truth_layers)
         f = settings.faults
         self.breakdown_voltage = (f.breakdown_voltage if f.breakdown_voltage is not None else
                                   self.bending.failure.voltage * (1 + settings.breakdown_spread * self.rng.gauss(0, 1)))

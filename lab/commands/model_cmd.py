@@ -99,9 +99,9 @@ def run_dynamics(args, a) -> int:
             raise ValueError
     except ValueError:
         raise InputError(usage) from None
-    tr = simulate(a, v, t, drive, args.material)
+    tr = simulate(a, v, t, drive, args.material, layers=args.layers)
     ok = np.isfinite(tr.angle)
-    doc = {"model": {"material": args.material, "layers": "uniform", "dynamics": "viscoelastic",
+    doc = {"model": {"material": args.material, "layers": args.layers, "dynamics": "viscoelastic",
                      "modulus_ratio": list(v.modulus_ratio), "relaxation_time": list(v.relaxation_time),
                      "end_cap_mass": v.end_cap_mass},
            "drive": args.drive, "failure_time": tr.failure_time if np.isfinite(tr.failure_time) else None,
@@ -114,11 +114,11 @@ def run_dynamics(args, a) -> int:
     if args.frequencies:
         vpp = drive[1] if drive[0] == "sine" else drive[2][1]
         doc["frequency_response"] = frequency_response(a, v, _floats(args.frequencies, "--frequencies"), vpp,
-                                                       material=args.material)
+                                                       material=args.material, layers=args.layers)
     if args.json:
         print(json.dumps(doc, allow_nan=False))
         return 0
-    print(f"viscoelastic ({args.material} film; branches μv/μ = {v.modulus_ratio}, τ = {v.relaxation_time} s; "
+    print(f"viscoelastic ({args.material} film, layers {args.layers}; branches μv/μ = {v.modulus_ratio}, τ = {v.relaxation_time} s; "
           f"end cap {v.end_cap_mass * 1e3:g} g), drive {args.drive}:")
     print(f"  peak angle {deg(doc['peak_angle'] or 0.0)}" + (f", breakdown at t = {tr.failure_time:.4g} s"
                                                             if doc["failure_time"] is not None else

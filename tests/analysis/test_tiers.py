@@ -52,7 +52,7 @@ def test_lab_model_with_a_protocol_says_which_tier_and_why():
                         "bending_ramp_2_6kV", "--json"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout)
-    assert len(doc["tiers"]) == 7 and doc["chosen"] is not None and doc["laser_noise"] == 0.5e-6
+    assert len(doc["tiers"]) == 8 and doc["chosen"] is not None and doc["laser_noise"] == 0.5e-6
     assert doc["readings"] == 18 and np.isfinite(doc["resolution_angle"]["min"])
     bad = subprocess.run([sys.executable, "-m", "lab.cli", "model", str(BENCHES / "simulated.toml"), "--protocol",
                           "crawler_0_6kV"], capture_output=True, text=True, timeout=120)

@@ -99,3 +99,24 @@ def test_tier_4_fitted_to_the_runs_history_recovers_the_world(visco_run):
     assert mu["sigma"] < 0.05 * 15e3
     assert doc["model"]["dynamics"] == "viscoelastic" and doc["model"]["relaxation_time"] == [0.01, 20.0]
     assert doc["p_value"] > 1e-3
+
+
+@pytest.fixture(scope="module")
+def richest_run(tmp_path_factory):
+    t = _visco_bench().replace('"neo-hookean-viscoelastic"', '"gent-per-layer-viscoelastic"')
+    return make_run(tmp_path_factory.mktemp("richest"), t)
+
+
+def test_the_richest_world_is_fitted_back_by_the_richest_model_and_not_by_a_cheaper_one(richest_run):
+    """Gent, per layer, viscoelastic: every layer and half creeping on its own. The per-layer
+    equilibrium fit (no creep) is a misfit; the richest fit recovers the world."""
+    code, doc = fit_json(richest_run, "--free", "shear_modulus", "--material", "gent", "--layers", "per-layer",
+                         "--no-write", "--no-profile")
+    assert code == 1 and "MISFIT" in doc["message"]
+    code, doc = fit_json(richest_run, "--free", "shear_modulus", "--material", "gent", "--layers", "per-layer",
+                         "--dynamics", "viscoelastic", "--no-profile")
+    assert code == 0, doc["message"]
+    mu = doc["parameters"]["shear_modulus"]
+    assert abs(mu["value"] - 15e3) < 3 * mu["sigma"] and mu["sigma"] < 0.05 * 15e3, mu
+    assert doc["model"]["layers"] == "per-layer" and doc["model"]["dynamics"] == "viscoelastic"
+    assert doc["p_value"] > 1e-3
