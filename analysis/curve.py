@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from scipy import optimize
 
 from .errors import InputError
 from .actuator import Actuator
@@ -123,6 +124,75 @@ def analyse(a: Actuator, voltages=(), material: str = "neo-hookean", layers: str
     assert fail is not None
     return Analysis(a, lam1i, lam1i * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes,
                     V, lam1i + delta, delta * scale, validity_warnings(a, lam1i, u, v))
+
+
+CURVE_ENDS = ("EMI", "STRETCH")
+"""The failure modes where the equilibrium itself ends (no stable state beyond, or the stretch bound
+and Gent's lock-up). The others (EB, LT1, LT2) are criteria met on a curve that goes on."""
+
+
+def intact_angles(a: Actuator, voltages, material: str = "neo-hookean", layers: str = "uniform",
+                  res: Analysis | None = None) -> np.ndarray:
+    """The angle (rad) at each |V| of a film that held: the equilibrium curve continued past the
+    model's failure voltage when that failure is a criterion met on a curve that goes on (electrical
+    breakdown, a strength that scatters; loss of tension, where the taut-film equations are continued
+    and wrinkling is left out), up to where the equilibrium ends (CURVE_ENDS), held at that angle
+    beyond. No kink where the model's failure voltage crosses a level: the fit and the simulated
+    world both use it. ``res``: the analysis at these voltages, if already made."""
+    V = np.abs(np.ascontiguousarray(voltages, dtype=float).reshape(-1))
+    res = res if res is not None else analyse(a, V, material, layers)
+    theta = np.array(res.angle, dtype=float)
+    past = ~np.isfinite(theta)
+    if not past.any():
+        return theta
+    ends = [res.modes[m] for m in CURVE_ENDS if res.modes[m] is not None]
+    end = min(ends, key=lambda m: m.lam) if ends else res.failure
+    if res.failure_mode in CURVE_ENDS or end.lam <= res.failure.lam:
+        theta[past] = res.failure.angle
+        return theta
+    phi2 = _phi2_along(a, res, material, layers)
+    q_end = (end.voltage / a.voltage_scale) ** 2
+    d0, d1 = res.failure.lam - res.lambda_1i, end.lam - res.lambda_1i
+    for i in np.flatnonzero(past):
+        q = (V[i] / a.voltage_scale) ** 2
+        if q >= q_end:
+            theta[i] = end.angle
+            continue
+        d = optimize.brentq(lambda x: phi2(x) - q, d0, d1, xtol=1e-16, rtol=1e-15, maxiter=200)
+        theta[i] = d * a.angle_scale
+    return theta
+
+
+def curve_past_failure(a: Actuator, material: str = "neo-hookean", layers: str = "uniform",
+                       points: int = 1000) -> tuple[np.ndarray, np.ndarray]:
+    """Exact points (V, angle) of the intact film's curve from the model's failure to where the
+    equilibrium ends (see intact_angles), evenly spaced in δ; empty if the failure ends the curve."""
+    res = analyse(a, (), material, layers)
+    ends = [res.modes[m] for m in CURVE_ENDS if res.modes[m] is not None]
+    end = min(ends, key=lambda m: m.lam) if ends else res.failure
+    if res.failure_mode in CURVE_ENDS or end.lam <= res.failure.lam:
+        return np.empty(0), np.empty(0)
+    phi2 = _phi2_along(a, res, material, layers)
+    d = np.linspace(res.failure.lam, end.lam, points) - res.lambda_1i
+    V = np.sqrt(np.maximum([phi2(x) for x in d], 0.0)) * a.voltage_scale
+    return V, d * a.angle_scale
+
+
+def _phi2_along(a: Actuator, res: Analysis, material: str, layers: str):
+    """Φ̃²(δ) on the equilibrium curve, explicit in δ (tier 1-2: δ f(δ)/δ over λ λ2p² S1; tier 3: f/(λ2p² E))."""
+    l1, l2 = res.lambda_1i, a.prestretch_circ
+    Jm = gent_limit(a) if material == "gent" else 1e300
+    if layers == "per-layer":
+        from . import layers as pl
+
+        def phi2(d: float) -> float:
+            f, E, _, _ = pl.force(d, l1, a.active_layers, a.c, 1.0, a.alpha_k, a.alpha_B, l2, Jm)
+            return f / (l2 * l2 * E)
+        return phi2
+
+    def phi2u(d: float) -> float:
+        return d * gent.f_over_delta(d, l1, a.S0, a.alpha_k, a.alpha_B, l2, Jm) / ((l1 + d) * l2 * l2 * a.S1)
+    return phi2u
 
 
 def gent_limit(a: Actuator) -> float:

@@ -18,7 +18,7 @@ from scipy import optimize, stats
 
 from .errors import InputError
 from .actuator import Actuator, ActuatorError
-from .curve import analyse
+from .curve import analyse, intact_angles
 
 FITTABLE = ("shear_modulus", "spring_rate", "spring_bending_stiffness", "relative_permittivity", "breakdown_field",
             "prestretch_long", "prestretch_circ", "precompression", "spring_modulus", "film_thickness", "gent_limit")
@@ -82,9 +82,8 @@ def _finite(x):
 
 
 def model_angles(a: Actuator, volts: np.ndarray) -> np.ndarray:
-    """Model angle at each voltage; the failure angle at and beyond the failure voltage."""
-    r = analyse(a, volts)
-    return np.where(np.isfinite(r.angle), r.angle, r.failure.angle)
+    """Model angle at each voltage of a film that held (analysis.curve.intact_angles)."""
+    return intact_angles(a, volts)
 
 
 def _actuator(base: Actuator, names: list[str], logp: np.ndarray) -> Actuator:

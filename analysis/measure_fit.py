@@ -13,8 +13,11 @@ Failure is censored data: breakdown scatters about the model's failure voltage (
 simulated world draws it), and a run says only that it fell between the top intact level and the
 level that broke (or above the top intact level, if none broke). That probability P is one
 likelihood term a run, as a deviance residual √(−2 ln(P/P_best)) (P_best: the most any failure
-voltage could give the bracket); a level above the model's failure voltage is
-compared at the model's failure angle, so the objective stays continuous. (``censoring="hinge"``,
+voltage could give the bracket). A level that held above the model's failure voltage is compared
+with the curve continued past it when the failure is electrical breakdown (a strength, which
+scatters: the film that outlived it still follows its equilibrium, analysis.curve.intact_angles),
+and held at the failure angle only past a mode that ends the equilibrium or slackens the film; so
+the objective stays continuous and has no kink where the model's breakdown crosses a level. (``censoring="hinge"``,
 the earlier rule: a one-sided penalty for each intact level above the model's failure, the observed
 breakdown unused; kept so the two can be measured side by side.)
 
@@ -35,7 +38,7 @@ from scipy import optimize, stats
 
 from .actuator import Actuator
 from .errors import InputError
-from .curve import analyse
+from .curve import analyse, intact_angles
 from .fit import DEFAULT_BOUNDS, FITTABLE, FitError, FitResult, _finite, _profile_intervals
 from .geometry import deflection
 
@@ -141,8 +144,8 @@ class _Model:
         if hit is not None:
             return hit
         res = analyse(a, self.V, self.material, self.layers)
-        if self.visco is None:
-            theta = np.where(np.isfinite(res.angle), res.angle, res.failure.angle)
+        if self.visco is None:  # an intact level past the nominal breakdown is on the curve still
+            theta = intact_angles(a, self.V, self.material, self.layers, res)
         else:  # tier 4: the angle when each point was read, after the run's whole voltage history; the
             # censoring stays the relaxed model's failure voltage (breakdown scatters about it), so a
             # level that held is compared at its angle and the objective stays continuous

@@ -96,13 +96,16 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--censoring", default="interval", choices=["interval", "hinge"],
                     help="the failure's likelihood: interval-censored (the default), or the earlier hinge")
+    ap.add_argument("--dump", help="write every fit's row (seed, values, σ, intervals) to this JSON file")
     args = ap.parse_args()
+    dump = {}
     print(f"machine: {platform.node()} {platform.machine()}, python {platform.python_version()}; "
           f"{args.seeds} seeds per case; censoring {args.censoring}; truth μ = 15 kPa, k = {TRUTH['spring_rate']:.4g} N/m, "
           f"B0 = {TRUTH['spring_bending_stiffness']:.3g} N·m²")
     for case in args.cases.split(","):
         with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as ex:
             rows = list(ex.map(one, [(s, case, args.censoring) for s in range(1, args.seeds + 1)]))
+        dump[case] = rows
         errors = [r for r in rows if "error" in r]
         good = [r for r in rows if "error" not in r]
         line = [f"{case}: {len(good)} fits ({len(errors)} refused), success {sum(r['success'] for r in good)}"]
@@ -132,6 +135,10 @@ def main() -> None:
         print("; ".join(line), flush=True)
         if errors:
             print("  refused:", errors[0]["error"][:200])
+    if args.dump:
+        import json
+
+        Path(args.dump).write_text(json.dumps(dump))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """What the simulated actuator does and what the laser sees: the bending scene and the crawler scene.
 
 Bending scene: the model's equilibrium angle (analysis.curve) tabulated against V² (θ ∝ V² at low
-voltage, so the table is nearly linear there), followed with a first-order lag; a constant-curvature
+voltage, so the table is nearly linear there), followed with a first-order lag; a film that outlives
+the model's failure voltage (the bench draws its breakdown about it) follows the curve on to where the
+equilibrium ends, and is held there (analysis.curve.intact_angles); a constant-curvature
 arc whose inactive side keeps its length; the laser reading computed by intersecting the beam with
 the actuator's outline in closed form (both surfaces and the flat end face, analysis.geometry.beam_hit),
 forward, independently of the analysis' inversion: a beam that meets the end face reads the end
@@ -21,7 +23,7 @@ import numpy as np
 
 from analysis.geometry import MISS, beam_hit
 from analysis.actuator import Actuator
-from analysis.curve import analyse
+from analysis.curve import analyse, curve_past_failure
 
 CRAWLER_CALIBRATION = ((10.0, 15e-3), (15.0, 22.5e-3), (20.0, 26.3e-3))  # (Hz, m/s) at 0-6 kV
 CRAWLER_REFERENCE_VPP = 6e3
@@ -38,12 +40,16 @@ class BendingScene:
         self.length = res.length  # La: the inactive side's length, kept while bending
         self.lambda_1i = res.lambda_1i
         v_top = max(res.failure.voltage, 1.0)
-        self._u = np.linspace(0.0, v_top**2, points)
-        table = analyse(a, np.sqrt(self._u[:-1]), material, layers)
-        self._theta = np.append(table.angle, res.failure.angle)
+        u = np.linspace(0.0, v_top**2, points)
+        table = analyse(a, np.sqrt(u[:-1]), material, layers)
+        Vp, thp = curve_past_failure(a, material, layers, points)  # exact points on, to the curve's end
+        keep = np.flatnonzero(np.diff(Vp, prepend=-1.0) > 0)[1:] if Vp.size else np.empty(0, int)
+        self._u = np.concatenate([u, Vp[keep] ** 2])
+        self._theta = np.concatenate([table.angle, [res.failure.angle], thp[keep]])
 
     def equilibrium_angle(self, volts: float) -> float:
-        """The model's angle (rad) at |V|, held at the failure angle beyond failure."""
+        """The angle (rad) at |V| of the film while it holds: past the model's failure voltage the curve
+        goes on to where the equilibrium ends (EMI, the stretch bound) and is held there."""
         return float(np.interp(volts * volts, self._u, self._theta))
 
     def surface_height(self, theta: float, x: float, surface: str) -> float | None:

@@ -239,3 +239,29 @@ def test_table1_warnings_say_what_is_wrong():
 def test_toml_round_trip():
     a = CASES["consistent"]
     assert actuator_from_toml(a.to_toml()) == a
+
+
+def test_the_intact_films_curve_goes_on_past_breakdown_and_loss_of_tension_to_its_end():
+    """A film that held past the model's failure voltage: on the curve (the same points as a film
+    that cannot break down, up to loss of tension; the exact root beyond), held where it ends."""
+    from analysis.curve import curve_past_failure, intact_angles
+
+    from lab.config import DEFAULT_BENCH, bench_from_toml
+
+    a = bench_from_toml(DEFAULT_BENCH.read_text()).actuator  # EB, then LT2, then the stretch bound
+    for material, layers in (("neo-hookean", "uniform"), ("gent", "uniform"), ("neo-hookean", "per-layer")):
+        r = analyse(a, (), material, layers)
+        assert r.failure_mode == "EB" and r.modes["LT2"].voltage < r.modes["STRETCH"].voltage
+        lt2, end = r.modes["LT2"], r.modes["STRETCH"]
+        V = np.linspace(0.5 * r.failure.voltage, 0.999 * lt2.voltage, 7)
+        unbreakable = analyse(a.with_(breakdown_field=1e150), V, material, layers)
+        assert unbreakable.failure_mode == "LT2"
+        got = intact_angles(a, V, material, layers)
+        assert np.max(np.abs(got - unbreakable.angle)) < 1e-12 * np.max(got)
+        Vp, thp = curve_past_failure(a, material, layers, 50)  # exact (V, θ) pairs, δ evenly spaced
+        mid = slice(1, -1)
+        assert np.allclose(intact_angles(a, Vp[mid], material, layers), thp[mid], rtol=1e-12, atol=0)
+        assert Vp[-1] == pytest.approx(end.voltage, rel=1e-12)
+        beyond = intact_angles(a, [1.01 * end.voltage, 2 * end.voltage], material, layers)
+        assert np.all(beyond == end.angle)
+        assert np.all(np.diff(intact_angles(a, np.linspace(0, end.voltage, 400), material, layers)) > 0)

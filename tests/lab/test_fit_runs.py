@@ -238,3 +238,17 @@ def test_a_per_layer_world_shows_the_uniform_approximation_as_a_misfit(tmp_path)
         assert abs(v["value"] - t) < 5 * v["sigma"], (n, v, t)
     rc, cmp = fit_json(f, "--compare")
     assert cmp["preferred"] is None  # neither film, uniform: a misfit is never "preferred"
+
+
+def test_a_level_that_held_past_the_models_breakdown_is_on_the_curve_not_at_a_kink(tmp_path):
+    """Seed 199 of bench/fit_coverage.py's (μ, k) case: the film held at 5.5 kV. When a level above the
+    model's failure voltage was compared with the failure angle, the fit sat where that voltage
+    (then loss of tension, next) fell just below the level: μ 16σ off with χ² = 9.9 for 14 dof.
+    Compared with the curve continued, the truth is within its σ."""
+    t = DEFAULT_BENCH.read_text().replace("seed = 1", "seed = 199").replace(
+        "[sim.faults]", "spot_error = 0.2e-3\n\n[sim.truth]\nshear_modulus = 15e3\n\n[sim.faults]")
+    r, prior = measurement_points(make_run(tmp_path, t))
+    fit = fit_readings(prior, r, ["shear_modulus", "spring_rate"], profile=False)
+    assert fit.censored["levels_above_model_failure"] == 1 and fit.censored["intact_levels_up_to"] == 5500.0
+    assert abs(fit.values[0] - 15e3) < 2 * fit.sigmas[0], (fit.values, fit.sigmas)
+    assert fit.sigmas[0] > 0.03 * 15e3  # not the kink's one-sided 0.5 %
