@@ -122,10 +122,9 @@ class _Model:
 
     def predict(self, p: np.ndarray):
         """(model readings, censoring residuals, off-arc mask, analysis) for the full parameter vector."""
-        a = self.actuator(p[:self.n_free])
         z = p[self.n_free:self.n_free + self.n_zero][self.run]
         x = p[self.n_free + self.n_zero:][self.d.position]
-        res, theta = self._physics(p[:self.n_free], a)
+        a, res, theta = self._physics(p[:self.n_free])
         vf = res.failure.voltage
         above = self.V > vf
         defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
@@ -135,14 +134,15 @@ class _Model:
             hinge = self._interval(vf)
         return z + self.d.sign * defl, hinge, ~on & (theta > 0), res
 
-    def _physics(self, logp: np.ndarray, a: Actuator):
-        """(analysis, angle at each point) for the physical parameters. Kept for the last few: a
+    def _physics(self, logp: np.ndarray):
+        """(actuator, analysis, angle at each point) for the physical parameters. Kept for the last few: a
         finite-difference column of a nuisance (a zero, a spot distance) leaves them unchanged, and
         tier 4 integrates the whole run for each (the same inputs give the same numbers)."""
         key = np.ascontiguousarray(logp, float).tobytes()
         hit = self._angles.get(key)
         if hit is not None:
             return hit
+        a = self.actuator(logp)
         res = analyse(a, self.V, self.material, self.layers)
         if self.visco is None:  # an intact level past the nominal breakdown is on the curve still
             theta = intact_angles(a, self.V, self.material, self.layers, res)
@@ -156,8 +156,8 @@ class _Model:
             theta = np.where(np.isfinite(theta), theta, res.failure.angle)  # past the stretch bound
         if len(self._angles) >= 8:
             self._angles.pop(next(iter(self._angles)))
-        self._angles[key] = (res, theta)
-        return res, theta
+        self._angles[key] = (a, res, theta)
+        return a, res, theta
 
     def _interval(self, vf: float) -> np.ndarray:
         """The breakdown, drawn about the model's failure voltage with a 3 % σ, fell between each run's

@@ -58,7 +58,7 @@ def bench_text(seed: int, prior_off: bool, factor: float, truth_model: str = "ne
 
 
 def one(args) -> dict:
-    seed, case, censoring = args
+    seed, case, censoring, profile = args
     from lab.analysis_io import measurement_points
     from analysis.fit import FitError
     from analysis.measure_fit import fit_readings
@@ -77,8 +77,7 @@ def one(args) -> dict:
         t = time.perf_counter()
         try:
             r, prior = measurement_points(path)
-            fit = fit_readings(prior, r, free, profile=len(free) < 3,  # 3: the σ only (profiles take ~5 s)
-                               censoring=censoring, viscoelastic=visco)
+            fit = fit_readings(prior, r, free, profile=profile, censoring=censoring, viscoelastic=visco)
         except FitError as exc:
             return {"seed": seed, "error": str(exc)}
         dt = time.perf_counter() - t
@@ -96,6 +95,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--censoring", default="interval", choices=["interval", "hinge"],
                     help="the failure's likelihood: interval-censored (the default), or the earlier hinge")
+    ap.add_argument("--no-profile", action="store_true",
+                    help="the linearised σ only, as lab fit --no-profile (faster; three parameters take ~15 s a fit)")
     ap.add_argument("--dump", help="write every fit's row (seed, values, σ, intervals) to this JSON file")
     args = ap.parse_args()
     dump = {}
@@ -104,7 +105,8 @@ def main() -> None:
           f"B0 = {TRUTH['spring_bending_stiffness']:.3g} N·m²")
     for case in args.cases.split(","):
         with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as ex:
-            rows = list(ex.map(one, [(s, case, args.censoring) for s in range(1, args.seeds + 1)]))
+            rows = list(ex.map(one, [(s, case, args.censoring, not args.no_profile)
+                                    for s in range(1, args.seeds + 1)]))
         dump[case] = rows
         errors = [r for r in rows if "error" in r]
         good = [r for r in rows if "error" not in r]

@@ -135,9 +135,10 @@ hold = 3600.0
 rest = 1.0
 sample_rate = 10.0
 """
+    # traced from the 20000th sample (tracing slows every allocation several-fold): what was allocated
+    # after it and is still held at the 35000th is the growth, 15000 samples' worth
     mem = []
-    tracemalloc.start()
-    sub = At(5000, lambda: mem.append(tracemalloc.get_traced_memory()[0]))
+    sub = At(20000, lambda: (tracemalloc.start(), mem.append(tracemalloc.get_traced_memory()[0])))
     sub2 = At(35000, lambda: mem.append(tracemalloc.get_traced_memory()[0]))
 
     class Both:
@@ -153,7 +154,7 @@ sample_rate = 10.0
     s = read_samples(h5py.File(path, "r"))
     assert s["time"].size == 20 + 36000 + 10
     assert np.all(np.diff(s["time"]) > 0)
-    assert mem[1] - mem[0] < 2e6, f"memory grew by {(mem[1] - mem[0]) / 1e6:.1f} MB over 30000 samples"
+    assert len(mem) == 2 and mem[1] - mem[0] < 1e6, f"memory grew by {(mem[1] - mem[0]) / 1e6:.1f} MB over 15000 samples"
 
 
 # ---------- limits ----------
