@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from analysis.curve import analyse
@@ -106,6 +107,17 @@ def test_viscoelastic_dynamics_from_the_command_line(tmp_path):
     assert doc["model"]["dynamics"] == "viscoelastic" and doc["failure_time"] is None
     assert [r["frequency"] for r in doc["frequency_response"]] == [5.0, 25.0]
     assert 0 < doc["peak_angle"] < 2.0 and doc["units"]["angle"] == "rad"
+    rich = lab("model", str(f), "--material", "gent", "--layers", "per-layer", "--dynamics", "viscoelastic",
+               "--drive", "sine:20Hz:6kV", "--json")  # the richest: every choice together
+    assert rich.returncode == 0, rich.stderr
+    rd = json.loads(rich.stdout)
+    assert (rd["model"]["material"], rd["model"]["layers"], rd["model"]["dynamics"]) == ("gent", "per-layer",
+                                                                                         "viscoelastic")
+    from analysis.dynamics import Viscoelastic, simulate
+
+    a = bench_from_toml((BENCHES / "crawler.toml").read_text()).actuator
+    tr = simulate(a, Viscoelastic(), np.linspace(0.0, 0.5, 2001), ("sine", 6000.0, 20.0), "gent", layers="per-layer")
+    assert rd["peak_angle"] == pytest.approx(float(np.nanmax(tr.angle)), rel=1e-12)  # the library's answer
     for drive in ("square:1Hz", "sine:xHz:6kV", "sine:0Hz:6kV", "hold:4kV:-1", "hold:4kV:abc"):
         bad = lab("model", str(f), "--dynamics", "viscoelastic", "--drive", drive)
         assert bad.returncode == 2 and "--drive" in bad.stderr and "Traceback" not in bad.stderr, drive
