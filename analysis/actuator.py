@@ -143,7 +143,8 @@ class Actuator:
 
     def with_(self, **changes: Any) -> "Actuator":
         """A validated copy with some inputs changed."""
-        return actuator_from_mapping({**asdict(self), **changes})
+        # every field is a number (asdict's deep copy, a tenth of a fit's time, adds nothing)
+        return actuator_from_mapping({**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
 
     def to_toml(self) -> str:
         lines = ["[actuator]"]

@@ -185,19 +185,21 @@ def _after_leaving(on, seen, x, cmd) -> np.ndarray:
     return out
 
 
-def deflection(theta, x, length: float, radius: float, surface: str = "active") -> tuple[np.ndarray, np.ndarray]:
+def deflection(theta, x, length: float, radius: float, surface: str = "active",
+               flag: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """The forward chain's last step: (δ, on_arc) where a beam at distance x from the clamp meets the
     bent surface, as that surface's displacement from rest (m, positive in the bending direction).
 
     The inverse of :func:`angle_from_deflection` on the arc. Where the beam would meet the end face,
     the far side or nothing first (``on_arc`` false, from :func:`beam_hit`), δ stays on the facing
     arc where that reaches x and continues along the tip's tangent beyond, so a fit's objective
-    stays continuous; such points are flagged, never trusted.
+    stays continuous; such points are flagged, never trusted. ``flag`` False: δ only (on_arc None),
+    without the ray cast (a fit's objective evaluates δ thousands of times and flags once).
     """
     th = np.asarray(theta, float)
     x = np.asarray(x, float)
     th, x = np.broadcast_arrays(th, x)
-    on = beam_hit(th, x, length, radius, surface)[1] == ARC
+    on = beam_hit(th, x, length, radius, surface)[1] == ARC if flag else None
     r = radius
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         R_in = np.where(np.abs(th) > 1e-12, length / th, np.inf)
@@ -213,4 +215,4 @@ def deflection(theta, x, length: float, radius: float, surface: str = "active") 
         y_line = ye - np.tan(np.minimum(th, 1.5)) * (x - xe)
         d = np.where(geom, d_arc, y_rest - y_line)
         d = np.where(np.abs(th) > 1e-12, d, 0.0)
-    return d, np.where(np.abs(th) > 1e-12, on, x <= length)
+    return d, (np.where(np.abs(th) > 1e-12, on, x <= length) if flag else None)

@@ -120,19 +120,20 @@ class _Model:
     def actuator(self, logp: np.ndarray) -> Actuator:
         return self.base.with_(**{n: float(np.exp(x)) for n, x in zip(self.free, logp)})
 
-    def predict(self, p: np.ndarray):
-        """(model readings, censoring residuals, off-arc mask, analysis) for the full parameter vector."""
+    def predict(self, p: np.ndarray, flag: bool = True):
+        """(model readings, censoring residuals, off-arc mask (None if not ``flag``), analysis) for the
+        full parameter vector."""
         z = p[self.n_free:self.n_free + self.n_zero][self.run]
         x = p[self.n_free + self.n_zero:][self.d.position]
         a, res, theta = self._physics(p[:self.n_free])
         vf = res.failure.voltage
         above = self.V > vf
-        defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface)
+        defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface, flag)
         if self.censoring == "hinge":
             hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
         else:
             hinge = self._interval(vf)
-        return z + self.d.sign * defl, hinge, ~on & (theta > 0), res
+        return z + self.d.sign * defl, hinge, (~on & (theta > 0)) if flag else None, res
 
     def _physics(self, logp: np.ndarray):
         """(actuator, analysis, angle at each point) for the physical parameters. Kept for the last few: a
@@ -195,7 +196,7 @@ class _Model:
 
     def residuals(self, p: np.ndarray) -> np.ndarray:
         try:
-            m, hinge, _, _ = self.predict(p)
+            m, hinge, _, _ = self.predict(p, flag=False)
         except InputError:  # an infeasible parameter set (an ActuatorError, a Gent limit below the prestretch)
             n_c = self.V.size if self.censoring == "hinge" else self.n_zero
             return np.full(self.V.size + n_c + self.n_pos + (self.d.length is not None), 1e6)
@@ -211,7 +212,7 @@ class _Model:
         """Each run's zero in closed form at nominal distances, and the χ² there (the grid's objective)."""
         p = np.concatenate([logp, np.zeros(self.n_zero), self.d.distances])
         try:
-            m, hinge, _, _ = self.predict(p)
+            m, hinge, _, _ = self.predict(p, flag=False)
         except InputError:  # an infeasible parameter set (an ActuatorError, a Gent limit below the prestretch)
             return np.zeros(self.n_zero), math.inf
         w = 1.0 / self.d.sigma**2
