@@ -145,9 +145,8 @@ def intact_angles(a: Actuator, voltages, material: str = "neo-hookean", layers: 
     past = ~np.isfinite(theta)
     if not past.any():
         return theta
-    ends = [res.modes[m] for m in CURVE_ENDS if res.modes[m] is not None]
-    end = min(ends, key=lambda m: m.lam) if ends else res.failure
-    if res.failure_mode in CURVE_ENDS or end.lam <= res.failure.lam:
+    end = _curve_end(res)
+    if end is None:
         theta[past] = res.failure.angle
         return theta
     phi2 = _phi2_along(a, res, material, layers)
@@ -168,14 +167,22 @@ def curve_past_failure(a: Actuator, material: str = "neo-hookean", layers: str =
     """Exact points (V, angle) of the intact film's curve from the model's failure to where the
     equilibrium ends (see intact_angles), evenly spaced in δ; empty if the failure ends the curve."""
     res = analyse(a, (), material, layers)
-    ends = [res.modes[m] for m in CURVE_ENDS if res.modes[m] is not None]
-    end = min(ends, key=lambda m: m.lam) if ends else res.failure
-    if res.failure_mode in CURVE_ENDS or end.lam <= res.failure.lam:
+    end = _curve_end(res)
+    if end is None:
         return np.empty(0), np.empty(0)
     phi2 = _phi2_along(a, res, material, layers)
     d = np.linspace(res.failure.lam, end.lam, points) - res.lambda_1i
     V = np.sqrt(np.maximum([phi2(x) for x in d], 0.0)) * a.voltage_scale
     return V, d * a.angle_scale
+
+
+def _curve_end(res: Analysis) -> ModeState | None:
+    """Where the intact film's curve ends (the first of CURVE_ENDS), or None if the failure ends it."""
+    ends = [res.modes[m] for m in CURVE_ENDS if res.modes[m] is not None]
+    end = min(ends, key=lambda m: m.lam) if ends else None
+    if res.failure_mode in CURVE_ENDS or end is None or end.lam <= res.failure.lam:
+        return None
+    return end
 
 
 def _phi2_along(a: Actuator, res: Analysis, material: str, layers: str):

@@ -14,10 +14,9 @@ simulated world draws it), and a run says only that it fell between the top inta
 level that broke (or above the top intact level, if none broke). That probability P is one
 likelihood term a run, as a deviance residual √(−2 ln(P/P_best)) (P_best: the most any failure
 voltage could give the bracket). A level that held above the model's failure voltage is compared
-with the curve continued past it when the failure is electrical breakdown (a strength, which
-scatters: the film that outlived it still follows its equilibrium, analysis.curve.intact_angles),
-and held at the failure angle only past a mode that ends the equilibrium or slackens the film; so
-the objective stays continuous and has no kink where the model's breakdown crosses a level. (``censoring="hinge"``,
+with the curve continued past it, through breakdown (a strength, which scatters) and loss of
+tension, to where the equilibrium ends, and held there (analysis.curve.intact_angles); so the
+objective stays continuous and has no kink where the model's failure voltage crosses a level. (``censoring="hinge"``,
 the earlier rule: a one-sided penalty for each intact level above the model's failure, the observed
 breakdown unused; kept so the two can be measured side by side.)
 
