@@ -131,6 +131,22 @@ CURVE_ENDS = ("EMI", "STRETCH")
 and Gent's lock-up). The others (EB, LT1, LT2) are criteria met on a curve that goes on."""
 
 
+RUPTURES = ("EB", "EMI", "STRETCH")
+"""The failure modes that end a run: electrical breakdown, the snap-through of EMI (to breakdown) and
+the stretch bound. Loss of tension (LT1, LT2) wrinkles the film, where the paper's actuator stops
+working as designed, but breaks nothing: no current spike, and the run goes on."""
+
+
+def rupture(res: Analysis) -> tuple[str, ModeState]:
+    """Where a film that holds through the paper's failure criteria gives way: the first of RUPTURES
+    along its curve (continued past loss of tension, as intact_angles does). What the simulated
+    world draws its breakdown about, and what a fit's censoring compares a run's breakdown with; a
+    smooth function of the parameters where loss of tension and breakdown trade places, which the
+    paper's failure voltage (the first of all modes) is not. Returns (mode, state)."""
+    ends = [(m, res.modes[m]) for m in RUPTURES if res.modes[m] is not None]
+    return min(ends, key=lambda t: t[1].lam) if ends else (res.failure_mode, res.failure)
+
+
 def intact_angles(a: Actuator, voltages, material: str = "neo-hookean", layers: str = "uniform",
                   res: Analysis | None = None) -> np.ndarray:
     """The angle (rad) at each |V| of a film that held: the equilibrium curve continued past the

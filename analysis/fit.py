@@ -167,9 +167,10 @@ def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: d
 
 def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min, only: int | None = None,
                        x_scale=None, progress=None, rise: float = 1.0,
-                       diff_step: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
+                       diff_step: float = 1e-7, jac=None) -> tuple[np.ndarray, np.ndarray]:
     """Profile-likelihood interval of each parameter: where min over the others of χ² rises by ``rise``
-    (1: the 68 % interval; 4: the 95 % one).
+    (1: the 68 % interval; 4: the 95 % one). ``jac``: the full Jacobian's function, if the caller has
+    a cheaper one than finite differences of ``resid`` (its columns for the others are used).
 
     The model is nonlinear in the spring rate, so the linearised σ alone under-covers (measured:
     54 % for k over 150 seeds); the profile interval is the honest one and is what ``lower``/``upper``
@@ -189,13 +190,17 @@ def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min, only: int | Non
                 x[i] = t
                 return float(np.sum(resid(x) ** 2)) - chi2_min - rise
 
-            def r_sub(z):
+            def full(z):
                 x = x_best.copy()
                 x[i] = t
                 x[others] = z
-                return resid(x)
-            sub = optimize.least_squares(r_sub, x_best[others], bounds=(lo[others], hi[others]), method="trf",
-                                         diff_step=diff_step, xtol=1e-10, ftol=1e-10,
+                return x
+
+            def r_sub(z):
+                return resid(full(z))
+            j_sub = "2-point" if jac is None else (lambda z: jac(full(z))[:, others])
+            sub = optimize.least_squares(r_sub, x_best[others], jac=j_sub, bounds=(lo[others], hi[others]),
+                                         method="trf", diff_step=diff_step, xtol=1e-10, ftol=1e-10,
                                          x_scale=1.0 if x_scale is None else np.asarray(x_scale)[others])
             return float(2 * sub.cost) - chi2_min - rise
 

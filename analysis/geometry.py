@@ -23,7 +23,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
+from numba import njit
 
 from .errors import InputError
 
@@ -200,19 +203,29 @@ def deflection(theta, x, length: float, radius: float, surface: str = "active",
     x = np.asarray(x, float)
     th, x = np.broadcast_arrays(th, x)
     on = beam_hit(th, x, length, radius, surface)[1] == ARC if flag else None
-    r = radius
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        R_in = np.where(np.abs(th) > 1e-12, length / th, np.inf)
-        R = R_in + r
-        rho = R_in if surface == "inactive" else R + r
-        y_rest = -r if surface == "inactive" else r
-        s = x / rho
-        c = np.sqrt(np.maximum(1.0 - s * s, 0.0))
-        geom = (s <= 1.0) & (np.arcsin(np.clip(s, 0.0, 1.0)) <= th)  # the facing arc reaches x
-        d_arc = rho * s * s / (1.0 + c)
-        # the tip: end of the arc at angle th, and its tangent line beyond
-        xe, ye = rho * np.sin(th), -R + rho * np.cos(th)
-        y_line = ye - np.tan(np.minimum(th, 1.5)) * (x - xe)
-        d = np.where(geom, d_arc, y_rest - y_line)
-        d = np.where(np.abs(th) > 1e-12, d, 0.0)
+    d = np.empty(th.shape)
+    _surface_displacement(np.ascontiguousarray(th).reshape(-1), np.ascontiguousarray(x).reshape(-1),
+                          float(length), float(radius), surface == "inactive", d.reshape(-1))
     return d, (np.where(np.abs(th) > 1e-12, on, x <= length) if flag else None)
+
+
+@njit(cache=True, error_model="numpy")
+def _surface_displacement(th, x, length, r, inactive, out):  # pragma: no cover - compiled
+    """δ of :func:`deflection`, point by point (a fit evaluates it thousands of times on a few dozen
+    points, where numpy's per-call overhead was most of its cost)."""
+    for i in range(th.size):
+        t, xi = th[i], x[i]
+        if not abs(t) > 1e-12:  # at rest (and a NaN angle, as the array form had it)
+            out[i] = 0.0
+            continue
+        R_in = length / t
+        R = R_in + r
+        rho = R_in if inactive else R + r
+        y_rest = -r if inactive else r
+        s = xi / rho
+        c = math.sqrt(max(1.0 - s * s, 0.0))
+        if s <= 1.0 and math.asin(min(max(s, 0.0), 1.0)) <= t:  # the facing arc reaches x
+            out[i] = rho * s * s / (1.0 + c)
+        else:  # the tip: end of the arc at angle t, and its tangent line beyond
+            xe, ye = rho * math.sin(t), -R + rho * math.cos(t)
+            out[i] = y_rest - (ye - math.tan(min(t, 1.5)) * (xi - xe))

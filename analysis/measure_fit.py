@@ -9,8 +9,10 @@ starts the search). Nuisance parameters are fitted beside them, not hidden as co
 - the spot's distance from the clamp at each laser position, with its measured uncertainty as a
   Gaussian prior (the protocol's ``distance_sigma``).
 
-Failure is censored data: breakdown scatters about the model's failure voltage (a 3 % σ, as the
-simulated world draws it), and a run says only that it fell between the top intact level and the
+Failure is censored data: breakdown scatters about where the film gives way (a 3 % σ, as the
+simulated world draws it; analysis.curve.rupture: electrical breakdown, EMI or the stretch bound, the
+first along the curve continued past loss of tension, which wrinkles the film but breaks nothing, and
+which made a kink in the objective where it traded places with breakdown), and a run says only that it fell between the top intact level and the
 level that broke (or above the top intact level, if none broke). That probability P is one
 likelihood term a run, as a deviance residual √(−2 ln(P/P_best)) (P_best: the most any failure
 voltage could give the bracket). A level that held above the model's failure voltage is compared
@@ -21,7 +23,8 @@ the earlier rule: a one-sided penalty for each intact level above the model's fa
 breakdown unused; kept so the two can be measured side by side.)
 
 Global before local: a grid over the free parameters in log space (±1.3 decades about the start,
-the zero solved in closed form at each node), then least squares from the best nodes. A fit whose
+the zero solved in closed form at each node), then least squares from each basin's lowest node
+(three or more parameters: the lowest nodes as well, up to PICKS). A fit whose
 χ² is improbable (p < 0.001) is reported as a misfit (``success`` false), never as a tiny σ; a
 degeneracy is diagnosed from the Jacobian at the solution.
 """
@@ -37,14 +40,14 @@ from scipy import optimize, stats
 
 from .actuator import Actuator
 from .errors import InputError
-from .curve import analyse, intact_angles
+from .curve import RUPTURES, analyse, intact_angles, rupture
 from .fit import DEFAULT_BOUNDS, FITTABLE, FitError, FitResult, _finite, _profile_intervals
 from .geometry import deflection
 
 HINGE = 0.03  # relative voltage scale of the censoring penalty: breakdown scatters by a few % about the model
 GRID_SPAN = 1.3  # decades either side of the start
 MISFIT_P = 1e-3
-PICKS = 6  # grid nodes polished by least squares (the valley of μ and k is narrow: several basins are tried)
+PICKS = 6  # at most this many grid nodes polished by least squares: one per basin (see _basins)
 
 
 @dataclass
@@ -125,13 +128,12 @@ class _Model:
         z = p[self.n_free:self.n_free + self.n_zero][self.run]
         x = p[self.n_free + self.n_zero:][self.d.position]
         a, res, theta = self._physics(p[:self.n_free])
-        vf = res.failure.voltage
-        above = self.V > vf
         defl, on = deflection(theta, x, res.length, a.spring_outer_radius, self.d.surface, flag)
-        if self.censoring == "hinge":
-            hinge = np.where(above, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
-        else:
-            hinge = self._interval(vf)
+        if self.censoring == "hinge":  # the earlier rule, as it was: against the paper's failure voltage
+            vf = res.failure.voltage
+            hinge = np.where(self.V > vf, (self.V - vf) / (HINGE * np.maximum(self.V, 1.0)), 0.0)
+        else:  # the breakdown a run sees: where the film gives way (loss of tension breaks nothing)
+            hinge = self._interval(rupture(res)[1].voltage)
         return z + self.d.sign * defl, hinge, (~on & (theta > 0)) if flag else None, res
 
     def _physics(self, logp: np.ndarray):
@@ -204,8 +206,39 @@ class _Model:
         out = np.concatenate([(m - self.d.reading) / self.d.sigma, hinge, prior, extra])
         return np.where(np.isfinite(out), out, 1e6)
 
+    def jacobian(self, p: np.ndarray, step: float, hi: np.ndarray | None = None) -> np.ndarray:
+        """∂residuals/∂p: forward differences for the physical parameters (one model evaluation each,
+        ``step`` relative, as least_squares' own '2-point' rule, backwards at an upper bound), and the
+        nuisances in closed form or on the geometry alone: the physics does not depend on them, so
+        differencing them through the whole model (as a generic Jacobian does) costs evaluations for
+        nothing. A fit's Jacobians were three quarters of its time."""
+        r0 = self.residuals(p)
+        J = np.zeros((r0.size, p.size))
+        k, nz, nd = self.n_free, self.n_zero, self.V.size
+        for i in range(k):
+            h = step * max(1.0, abs(float(p[i])))
+            if hi is not None and p[i] + h > hi[i]:
+                h = -h
+            q = p.copy()
+            q[i] += h
+            J[:, i] = (self.residuals(q) - r0) / h
+        if np.any(np.abs(r0) >= 1e6):  # an infeasible point: the nuisances' columns are meaningless there
+            return J
+        J[np.arange(nd), k + self.run] = 1.0 / self.d.sigma  # each run's zero shifts its readings
+        a, res, theta = self._physics(p[:k])
+        x = p[k + nz:][self.d.position]
+        hx = 1e-6 * np.maximum(np.abs(x), 1e-3)
+        up, _ = deflection(theta, x + hx, res.length, a.spring_outer_radius, self.d.surface, False)
+        dn, _ = deflection(theta, x - hx, res.length, a.spring_outer_radius, self.d.surface, False)
+        dd = self.d.sign * (up - dn) / (2.0 * hx) / self.d.sigma
+        J[np.arange(nd), k + nz + self.d.position] = np.where(np.isfinite(dd), dd, 0.0)
+        n_c = nd if self.censoring == "hinge" else nz
+        j = np.arange(self.n_pos)
+        J[nd + n_c + j, k + nz + j] = 1.0 / self.d.distance_sigma  # the distances' priors
+        return J
+
     def _length0(self, p: np.ndarray) -> float:
-        return analyse(self.actuator(p[:self.n_free]), (), self.material, self.layers).length
+        return self._physics(p[:self.n_free])[1].length  # La = λ1i L1, the rest state's (cached)
 
     def best_zero(self, logp: np.ndarray) -> tuple[np.ndarray, float]:
         """Each run's zero in closed form at nominal distances, and the χ² there (the grid's objective)."""
@@ -272,8 +305,11 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         logp = np.clip(start + np.array(offs), lo_p + 1e-4, hi_p - 1e-4)
         z, chi2 = model.best_zero(logp)
         nodes.append((chi2, logp, z))
-    nodes.sort(key=lambda t: t[0])
-    picks = [nd for nd in nodes[:PICKS] if math.isfinite(nd[0])] or [(math.inf, start, np.zeros(model.n_zero))]
+    picks = _basins(nodes, grid, len(free))
+    if len(free) >= 3:  # a valley this long and flat that one polish can crawl along it: more starts
+        ranked = sorted((nd for nd in nodes if math.isfinite(nd[0])), key=lambda t: t[0])
+        picks += [nd for nd in ranked if all(nd is not q for q in picks)][:max(PICKS - len(picks), 0)]
+    picks = picks or [(math.inf, start, np.zeros(model.n_zero))]
     # ---- local: least squares from the best nodes, over parameters and nuisances ----
     span = 10.0 * data.distance_sigma  # a spot 10σ from where it was put is a blunder, not a nuisance
     nz = model.n_zero
@@ -283,15 +319,18 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     # an adaptive integrator's answer moves by ~rtol as the parameters move (its steps change): the
     # finite differences of tier 4 step far above that (1e-5 against rtol 1e-10), or its Jacobian is noise
     ds, ds_profile = (1e-8, 1e-7) if viscoelastic is None else (1e-5, 1e-5)
+    def jac(x: np.ndarray) -> np.ndarray:
+        return model.jacobian(x, ds, hi)
+
     best = None
     for _, logp, z in picks:  # each basin's floor, loosely; then the best one to the last digits
         x0 = np.concatenate([logp, z, data.distances])
-        sol = optimize.least_squares(model.residuals, x0, bounds=(lo, hi), method="trf", x_scale=xs,
-                                     diff_step=ds, xtol=1e-6, ftol=1e-6, gtol=1e-6, max_nfev=50 * x0.size)
+        sol = optimize.least_squares(model.residuals, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=xs,
+                                     xtol=1e-6, ftol=1e-6, gtol=1e-6, max_nfev=50 * x0.size)
         if best is None or sol.cost < best.cost:
             best = sol
-    sol = optimize.least_squares(model.residuals, best.x, bounds=(lo, hi), method="trf", x_scale=xs,
-                                 diff_step=ds, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * best.x.size)
+    sol = optimize.least_squares(model.residuals, best.x, jac=jac, bounds=(lo, hi), method="trf", x_scale=xs,
+                                 xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * best.x.size)
     if sol.cost > best.cost:
         sol = best
     J = sol.jac
@@ -328,14 +367,19 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
             grad[i] = math.nan
     vf_sigma = float(np.sqrt(max(grad @ cov @ grad, 0.0)))
     if profile:
+        def prof_jac(x: np.ndarray) -> np.ndarray:
+            return model.jacobian(x, ds_profile, hi)
+
         lower, upper = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
-                                          x_scale=xs, progress=progress, diff_step=ds_profile)
+                                          x_scale=xs, progress=progress, diff_step=ds_profile,
+                                          jac=prof_jac)
         # σ is never narrower than the 68 % profile interval's wider half, nor than half the 95 % one's:
         # where the model's failure meets the top intact level the likelihood is far from quadratic, and
         # the linearised σ alone under-covered (measured: ±2σ held the truth in 83 % of 100 seeded (μ, k)
         # fits; 91 % over 200 with the 68 % floor alone)
         lo95, hi95 = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
-                                        x_scale=xs, rise=4.0, diff_step=ds_profile)
+                                        x_scale=xs, rise=4.0, diff_step=ds_profile,
+                                        jac=prof_jac)
         sig_lin = sig.copy()
         sig = np.maximum(sig, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
         sig = np.maximum(sig, 0.5 * np.maximum(np.exp(hi95) - vals, vals - np.exp(lo95)))
@@ -355,9 +399,11 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
     intact = data.volts[data.volts > 0]
     censored = {"intact_levels_up_to": float(intact.max()) if intact.size else None,
                 "levels_above_model_failure": int(np.count_nonzero(data.volts > res.failure.voltage)),
+                "model_breakdown": float(rupture(res)[1].voltage), "model_breakdown_mode": rupture(res)[0],
                 "observed_breakdown": data.observed_failure, "units": "V",
                 "method": censoring,
-                "rule": (f"interval-censored: the breakdown is drawn about the model's failure voltage with a "
+                "rule": (f"interval-censored: the breakdown is drawn about the model's breakdown (where the film "
+                         f"gives way: {'/'.join(RUPTURES)}, loss of tension breaks nothing) with a "
                          f"{HINGE:.0%} σ and fell between the top intact level and the level that broke (above "
                          "the top intact level if none broke; several runs: survival only); one likelihood term "
                          "a run" if censoring == "interval" else
@@ -380,6 +426,23 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                           sigma_linear=sig_lin, lower95=np.exp(lo95), upper95=np.exp(hi95),
                           fitted_reading=m, off_arc=int(np.count_nonzero(off)), starts=len(picks), runs_p=runs_p,
                           material=material, layers=layers, n_params=int(sol.x.size), viscoelastic=viscoelastic)
+
+
+def _basins(nodes: list, grid: int, k: int) -> list:
+    """The grid's local minima (no lower node among the 3^k - 1 around it, diagonals included, so a
+    valley across the axes is one basin, not a string of them), best first, at most PICKS: one start
+    per basin, where the lowest nodes overall mostly lie in one valley and polish to one answer."""
+    chi = np.array([nd[0] for nd in nodes]).reshape((grid,) * k)
+    finite = np.isfinite(chi)
+    padded = np.pad(np.where(finite, chi, np.inf), 1, constant_values=np.inf)
+    lowest = np.full(chi.shape, True)
+    for off in itertools.product((-1, 0, 1), repeat=k):
+        if any(off):
+            sl = tuple(slice(1 + o, 1 + o + grid) for o in off)
+            lowest &= chi <= padded[sl]
+    idx = np.flatnonzero((lowest & finite).reshape(-1))
+    idx = idx[np.argsort(chi.reshape(-1)[idx])][:PICKS]
+    return [nodes[i] for i in idx]
 
 
 def _runs_p(resid: np.ndarray) -> float:

@@ -11,7 +11,8 @@ while the source moves; one exact step while it holds still):
   the DC rating for > 1 ms (or the injected fault) trips the output to 0 V;
   monitors with noise;
 - actuator: the model's angle (drivers.sim.scene) followed with a first-order lag; breakdown at a
-  voltage drawn near the model's failure voltage (or set in the faults), seen as a current spike
+  voltage drawn near where the film gives way (analysis.curve.rupture: breakdown, EMI or the stretch
+  bound, not loss of tension; or set in the faults), seen as a current spike
   and a collapse of the output voltage; a broken actuator stays a short;
 - laser: the forward ray cast of drivers.sim.scene, plus a reference offset and noise, within the
   sensor's range.
@@ -47,7 +48,7 @@ class SimSettings:
     seed: int = 0
     lag_time: float = 0.02  # s, the actuator's mechanical lag
     leak_resistance: float = 1e11  # Ω
-    breakdown_spread: float = 0.03  # relative σ of the breakdown voltage about the model's failure
+    breakdown_spread: float = 0.03  # relative σ of the breakdown voltage about where the film gives way
     laser_surface: str = "active"  # the surface the spot is on: "active" (convex) or "inactive"
     laser_offset: float = 0.5e-3  # m, the reading at rest (the analysis zeroes on the 0 V reading)
     laser_noise: float = 0.5e-6  # m rms
@@ -98,7 +99,7 @@ class SimulatedBench:
             self.visco = Stepper(a, Viscoelastic(), self.s.truth_material, self.s.truth_layers)
         f = settings.faults
         self.breakdown_voltage = (f.breakdown_voltage if f.breakdown_voltage is not None else
-                                  self.bending.failure.voltage * (1 + settings.breakdown_spread * self.rng.gauss(0, 1)))
+                                  self.bending.rupture.voltage * (1 + settings.breakdown_spread * self.rng.gauss(0, 1)))
         # state (the truth tests assert on)
         self.t = self.clock.now()
         self.output = 0.0  # V at the amplifier output

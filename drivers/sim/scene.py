@@ -2,8 +2,10 @@
 
 Bending scene: the model's equilibrium angle (analysis.curve) tabulated against V² (θ ∝ V² at low
 voltage, so the table is nearly linear there), followed with a first-order lag; a film that outlives
-the model's failure voltage (the bench draws its breakdown about it) follows the curve on to where the
-equilibrium ends, and is held there (analysis.curve.intact_angles); a constant-curvature
+the model's failure voltage follows the curve on to where the equilibrium ends, and is held there
+(analysis.curve.intact_angles), until it breaks down: the bench draws its breakdown about where the
+film gives way (analysis.curve.rupture: breakdown, EMI or the stretch bound; loss of tension wrinkles
+the film but breaks nothing); a constant-curvature
 arc whose inactive side keeps its length; the laser reading computed by intersecting the beam with
 the actuator's outline in closed form (both surfaces and the flat end face, analysis.geometry.beam_hit),
 forward, independently of the analysis' inversion: a beam that meets the end face reads the end
@@ -23,7 +25,7 @@ import numpy as np
 
 from analysis.geometry import MISS, beam_hit
 from analysis.actuator import Actuator
-from analysis.curve import analyse, curve_past_failure
+from analysis.curve import analyse, curve_past_failure, rupture
 
 CRAWLER_CALIBRATION = ((10.0, 15e-3), (15.0, 22.5e-3), (20.0, 26.3e-3))  # (Hz, m/s) at 0-6 kV
 CRAWLER_REFERENCE_VPP = 6e3
@@ -37,6 +39,7 @@ class BendingScene:
         res = analyse(a, (), material, layers)
         self.failure = res.failure
         self.failure_mode = res.failure_mode
+        self.rupture_mode, self.rupture = rupture(res)  # where the film gives way: the breakdown's centre
         self.length = res.length  # La: the inactive side's length, kept while bending
         self.lambda_1i = res.lambda_1i
         v_top = max(res.failure.voltage, 1.0)
