@@ -128,6 +128,11 @@ def fit_angles(base: Actuator, volts, angles, sigmas, free: list[str], bounds: d
     sol = optimize.least_squares(resid, x0, bounds=(lo, hi), method="trf", x_scale=1.0, diff_step=1e-7,
                                  xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400 * len(free))
     J = sol.jac
+    at_bound = [n for n, x, a, b in zip(free, sol.x, lo, hi) if x <= a + 1e-9 or x >= b - 1e-9]
+    if at_bound:  # a minimum on the box is no answer (and its Jacobian column is cut off there)
+        raise FitError(f"the fit ran to the bound of {', '.join(at_bound)} "
+                       f"({', '.join(f'{math.exp(x):.4g}' for n, x in zip(free, sol.x) if n in at_bound)}): no "
+                       "minimum inside the bounds from this start; start nearer, or fix a parameter")
     sv = np.linalg.svd(J, compute_uv=False)
     if sv[-1] <= 1e-7 * sv[0]:
         raise FitError(f"the data cannot separate {', '.join(free)}: the bending curve depends on μ/ε, k/μ and "

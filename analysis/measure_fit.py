@@ -222,7 +222,8 @@ class _Model:
             q = p.copy()
             q[i] += h
             J[:, i] = (self.residuals(q) - r0) / h
-        if np.any(np.abs(r0) >= 1e6):  # an infeasible point: the nuisances' columns are meaningless there
+        bad = np.abs(r0) >= 1e6  # residuals() marks infeasible parameters and non-finite rows so
+        if bad.all():  # an infeasible parameter set: no physics to differentiate the nuisances on
             return J
         J[np.arange(nd), k + self.run] = 1.0 / self.d.sigma  # each run's zero shifts its readings
         a, res, theta = self._physics(p[:k])
@@ -235,6 +236,7 @@ class _Model:
         n_c = nd if self.censoring == "hinge" else nz
         j = np.arange(self.n_pos)
         J[nd + n_c + j, k + nz + j] = 1.0 / self.d.distance_sigma  # the distances' priors
+        J[bad, k:] = 0.0  # a marked row is a constant
         return J
 
     def _length0(self, p: np.ndarray) -> float:
@@ -373,16 +375,16 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         lower, upper = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                           x_scale=xs, progress=progress, diff_step=ds_profile,
                                           jac=prof_jac)
-        # σ is never narrower than the 68 % profile interval's wider half, nor than half the 95 % one's:
-        # where the model's failure meets the top intact level the likelihood is far from quadratic, and
-        # the linearised σ alone under-covered (measured: ±2σ held the truth in 83 % of 100 seeded (μ, k)
-        # fits; 91 % over 200 with the 68 % floor alone)
+        # σ is never narrower than the 68 % profile interval's wider half: where the model's breakdown
+        # meets the top intact level the likelihood is far from quadratic, and the linearised σ alone
+        # under-covered (measured over 200 seeded (μ, k) runs: ±1σ 63.5 %, pull sd 2.9; with the floor
+        # 68.5 % / 97.5 %, sd 0.96). (A floor of half the 95 % interval was needed while the censoring
+        # had a kink; without it, it over-covered: ±2σ 98.5 %.)
         lo95, hi95 = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                         x_scale=xs, rise=4.0, diff_step=ds_profile,
                                         jac=prof_jac)
         sig_lin = sig.copy()
         sig = np.maximum(sig, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
-        sig = np.maximum(sig, 0.5 * np.maximum(np.exp(hi95) - vals, vals - np.exp(lo95)))
     else:
         sig_lin = sig.copy()
         lower, upper = sol.x[:k] - sd[:k], sol.x[:k] + sd[:k]

@@ -163,8 +163,10 @@ def main(args: argparse.Namespace) -> int:
         sig = f" ± {v['sigma'] * 1e6:.3g} µm" if v.get("sigma") is not None else ""
         print(f"  nuisance {n:15s} {v['value'] * 1e3:.5g} mm{sig}{prior_s}")
     c = res.censored
-    print(f"  censoring: film intact up to {c['intact_levels_up_to'] / 1e3:.4g} kV (a lower bound on failure); "
-          f"{c['levels_above_model_failure']} level(s) above the model's failure voltage")
+    print(f"  censoring: film intact up to {c['intact_levels_up_to'] / 1e3:.4g} kV (a lower bound on its breakdown); "
+          f"{c['levels_above_model_failure']} level(s) above the model's failure voltage"
+          + (f"; breakdown censored about where the film gives way ({c['model_breakdown_mode']} at "
+             f"{c['model_breakdown'] / 1e3:.4g} kV)" if c.get("model_breakdown") is not None else ""))
     print(f"  chi2/dof = {res.chi2:.4g}/{res.dof} = {res.reduced_chi2:.3g}  (p = {res.p_value:.3g})"
           + ("" if res.success else "  <- MISFIT: do not quote these σ"))
     if res.off_arc:

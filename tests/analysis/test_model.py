@@ -265,3 +265,32 @@ def test_the_intact_films_curve_goes_on_past_breakdown_and_loss_of_tension_to_it
         beyond = intact_angles(a, [1.01 * end.voltage, 2 * end.voltage], material, layers)
         assert np.all(beyond == end.angle)
         assert np.all(np.diff(intact_angles(a, np.linspace(0, end.voltage, 400), material, layers)) > 0)
+
+
+def test_the_film_gives_way_at_breakdown_not_at_loss_of_tension_and_smoothly_where_they_trade():
+    """analysis.curve.rupture: past loss of tension the film still holds; it gives way at the first
+    of breakdown, EMI and the stretch bound. Where loss of tension overtakes breakdown as μ falls,
+    the paper's failure voltage has a kink (a minimum of two curves) and the rupture voltage has none:
+    its second differences stay those of a smooth curve across the crossing."""
+    from analysis.curve import rupture
+
+    from lab.config import DEFAULT_BENCH, bench_from_toml
+
+    a = bench_from_toml(DEFAULT_BENCH.read_text()).actuator
+    lt_first = a.with_(shear_modulus=12e3, spring_rate=260.0)  # loses tension at 5.41 kV, breaks at 5.66
+    r = analyse(lt_first)
+    assert r.failure_mode == "LT2"
+    mode, state = rupture(r)
+    assert mode == "EB" and state.voltage == r.modes["EB"].voltage > r.failure.voltage
+    assert rupture(analyse(a)) == ("EB", analyse(a).failure)  # breakdown first: the same as the failure
+    mus = a.shear_modulus * np.linspace(0.85, 0.95, 41)  # the default's modes cross near 0.92 μ
+    k, B0 = a.k, a.B0
+    runs = [analyse(a.with_(shear_modulus=m, spring_rate=k * (m / a.shear_modulus) ** 0.8,
+                            spring_bending_stiffness=B0 * (a.shear_modulus / m) ** 1.6)) for m in mus]
+    modes = {x.failure_mode for x in runs}
+    assert modes == {"EB", "LT2"}  # the crossing is inside the sweep
+    paper = np.array([x.failure.voltage for x in runs])
+    gives = np.array([rupture(x)[1].voltage for x in runs])
+    kink = np.max(np.abs(np.diff(paper, 2)))
+    smooth = np.max(np.abs(np.diff(gives, 2)))
+    assert smooth < 0.05 * kink  # measured: 2.9 V against 0.010 V

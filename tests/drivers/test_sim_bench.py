@@ -147,3 +147,18 @@ def test_simulated_daq_plays_ao_and_samples_monitors():
         clock.sleep(0.1)
         bench.advance()
         assert bench.output == 0.0
+
+
+def test_the_simulated_film_breaks_down_where_it_gives_way_not_where_it_loses_tension():
+    """A world that loses tension (5.41 kV) before it breaks down (5.66 kV): the bench draws its
+    breakdown about the breakdown, as a real film's current spike would come (loss of tension breaks
+    nothing); with no spread, exactly there."""
+    from analysis.curve import analyse, rupture
+    from lab.config import DEFAULT_BENCH, bench_from_toml
+
+    a = bench_from_toml(DEFAULT_BENCH.read_text()).actuator.with_(shear_modulus=12e3, spring_rate=260.0)
+    r = analyse(a)
+    assert r.failure_mode == "LT2"
+    bench = SimulatedBench(SimSettings(actuator=a, breakdown_spread=0.0))
+    assert bench.breakdown_voltage == pytest.approx(rupture(r)[1].voltage, rel=1e-12)
+    assert bench.breakdown_voltage > 1.04 * r.failure.voltage

@@ -252,3 +252,44 @@ def test_a_level_that_held_past_the_models_breakdown_is_on_the_curve_not_at_a_ki
     assert fit.censored["levels_above_model_failure"] == 1 and fit.censored["intact_levels_up_to"] == 5500.0
     assert abs(fit.values[0] - 15e3) < 2 * fit.sigmas[0], (fit.values, fit.sigmas)
     assert fit.sigmas[0] > 0.03 * 15e3  # not the kink's one-sided 0.5 %
+
+
+def test_the_fits_jacobian_matches_finite_differences_and_the_fit_sits_off_the_old_kink(tmp_path):
+    """The nuisances' Jacobian columns (closed form for the zero, on the geometry alone for the spot
+    distances) agree with finite differences through the whole model. Seed 3 of the (μ, k) coverage
+    case: its minimum lay where loss of tension overtook breakdown, a kink in the first of all modes
+    that the polish stalled on (χ² 14.75 to 14.83 from one start to the next); censored about where the
+    film gives way, its profile in μ is smooth, every start polishes to the same χ², the model's
+    breakdown is EB although the paper's failure is LT2, and the fit reports what it censored about."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    from analysis.measure_fit import _Model
+
+    t = DEFAULT_BENCH.read_text().replace("seed = 1", "seed = 3").replace(
+        "[sim.faults]", "spot_error = 0.2e-3\n\n[sim.truth]\nshear_modulus = 15e3\n\n[sim.faults]")
+    r, prior = measurement_points(make_run(tmp_path, t))
+    free = ["shear_modulus", "spring_rate"]
+    fit = fit_readings(prior, r, free, profile=False)
+    model = _Model(prior, free, r)
+    x = np.concatenate([np.log(fit.values), [fit.nuisance["laser_zero"]["value"]],
+                        [fit.nuisance[f"spot_distance_{j}"]["value"] for j in range(r.distances.size)]])
+    J = model.jacobian(x, 1e-8)
+    Jfd = approx_derivative(model.residuals, x, method="3-point", rel_step=1e-6)
+    scale = np.max(np.abs(Jfd), axis=0)
+    assert np.max(np.abs(J - Jfd) / scale) < 1e-5
+    assert np.count_nonzero(J[:, 2:]) > 0 and np.all(np.isfinite(J))
+    assert fit.predicted_failure_mode == "LT2" and fit.censored["model_breakdown_mode"] == "EB"
+    assert fit.censored["model_breakdown"] > fit.predicted_failure_voltage
+    chi = []
+    for dlog in (-4e-3, -2e-3, 0.0, 2e-3, 4e-3):  # the profile in μ about the fit: a smooth parabola
+        from scipy import optimize
+
+        lm = x[0] + dlog
+        s = optimize.least_squares(lambda q: model.residuals(np.concatenate([[lm], q])), x[1:],
+                                   jac=lambda q: model.jacobian(np.concatenate([[lm], q]), 1e-8)[:, 1:],
+                                   x_scale=np.concatenate([[1.0, 1e-4], np.full(r.distances.size, 1e-3)]),
+                                   xtol=1e-14, ftol=1e-14, gtol=1e-14)
+        chi.append(2 * s.cost)
+    d2 = np.diff(chi, 2)
+    assert np.all(d2 > 0) and np.max(d2) < 1.5 * np.min(d2), chi  # no kink: equal second differences
+    assert min(chi) >= fit.chi2 - 1e-6
