@@ -29,7 +29,8 @@ from analysis.curve import analyse  # noqa: E402
 from lab.config import DEFAULT_BENCH, bench_from_toml  # noqa: E402
 
 _DEFAULT = bench_from_toml(DEFAULT_BENCH.read_text()).actuator  # the simulated world: the default, μ = 15 kPa
-TRUTH = {"shear_modulus": 15e3, "spring_rate": _DEFAULT.k, "spring_bending_stiffness": _DEFAULT.B0}
+TRUTH = {"shear_modulus": 15e3, "spring_rate": _DEFAULT.k, "spring_bending_stiffness": _DEFAULT.B0,
+         "spring_modulus": _DEFAULT.spring_modulus}
 TRUE_LENGTH = analyse(_DEFAULT).length  # m: what [specimen] active_length records (measured at 0 V)
 CASES = {
     "mu": (["shear_modulus"], False, 10.0),
@@ -40,6 +41,10 @@ CASES = {
     "mu_k_B0": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], False, 10.0),
     "mu_k_B0_length": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], True, 1.0),  # prior = truth
     "mu_visco": (["shear_modulus"], False, 10.0),  # a creeping world, fitted by tier 4 (lab fit --dynamics)
+    # one spring: its modulus E moves k and B0 together through the coil formulas (the default gives
+    # neither, so both follow E), the physically consistent way to fit the spring
+    "mu_E": (["shear_modulus", "spring_modulus"], False, 10.0),
+    "mu_E_length": (["shear_modulus", "spring_modulus"], True, 1.0),
 }
 
 
