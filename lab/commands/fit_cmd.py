@@ -11,7 +11,8 @@ import numpy as np
 
 UNITS = {"shear_modulus": (1e3, "kPa"), "spring_rate": (1.0, "N/m"), "breakdown_field": (1e6, "V/µm"),
          "relative_permittivity": (1.0, ""), "spring_bending_stiffness": (1.0, "N·m²"), "film_thickness": (1e-3, "mm"),
-         "gent_limit": (1.0, "")}
+         "gent_limit": (1.0, ""), "spring_modulus": (1e9, "GPa"), "prestretch_long": (1.0, ""),
+         "prestretch_circ": (1.0, ""), "precompression": (1.0, "")}
 
 
 def add_parser(sub) -> None:
@@ -162,6 +163,15 @@ def main(args: argparse.Namespace) -> int:
                    if v.get("prior") else "")
         sig = f" ± {v['sigma'] * 1e6:.3g} µm" if v.get("sigma") is not None else ""
         print(f"  nuisance {n:15s} {v['value'] * 1e3:.5g} mm{sig}{prior_s}")
+    if {"spring_rate", "spring_bending_stiffness"} <= set(res.names):
+        print("  note: k and B0 are one spring's; freed apart, one bending ramp barely tells them from μ "
+              "(measured: ±1σ over-covers, a third of B0 values >50 % off). Fitted as one spring, "
+              "--free shear_modulus,spring_modulus (k and B0 from the coil formulas), it meets its coverage.")
+    given = [n for n in ("spring_rate", "spring_bending_stiffness")
+             if getattr(res.actuator, n) is not None and n not in res.names]
+    if "spring_modulus" in res.names and given:
+        print(f"  note: the actuator gives {' and '.join(given)} outright, so the fitted spring_modulus does not "
+              "move it; give neither for a fit of one spring")
     c = res.censored
     print(f"  censoring: film intact up to {c['intact_levels_up_to'] / 1e3:.4g} kV (a lower bound on its breakdown); "
           f"{c['levels_above_model_failure']} level(s) above the model's failure voltage"

@@ -293,3 +293,16 @@ def test_the_fits_jacobian_matches_finite_differences_and_the_fit_sits_off_the_o
     d2 = np.diff(chi, 2)
     assert np.all(d2 > 0) and np.max(d2) < 1.5 * np.min(d2), chi  # no kink: equal second differences
     assert min(chi) >= fit.chi2 - 1e-6
+
+
+def test_lab_fit_points_a_spring_fitted_apart_to_one_spring(prior_off):
+    """Freeing k and B0 apart prints the measured advice; the one-spring fit (spring_modulus) runs
+    and gives its unit."""
+    base = [*lab_command(), "fit", str(prior_off), "--no-write", "--no-profile", "--figure",
+            str(prior_off.with_name("advice.png"))]
+    r = subprocess.run([*base, "--free", "shear_modulus,spring_rate,spring_bending_stiffness"],
+                       capture_output=True, text=True, timeout=300)
+    assert "one spring" in r.stdout and "spring_modulus" in r.stdout, r.stdout + r.stderr
+    r = subprocess.run([*base, "--free", "shear_modulus,spring_modulus"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "GPa" in r.stdout and "note:" not in r.stdout
