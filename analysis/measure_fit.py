@@ -12,8 +12,9 @@ starts the search). Nuisance parameters are fitted beside them, not hidden as co
 Failure is censored data: breakdown scatters about where the film gives way (a 3 % σ, as the
 simulated world draws it; analysis.curve.rupture: electrical breakdown, EMI or the stretch bound, the
 first along the curve continued past loss of tension, which wrinkles the film but breaks nothing, and
-which made a kink in the objective where it traded places with breakdown), and a run says only that it fell between the top intact level and the
-level that broke (or above the top intact level, if none broke). That probability P is one
+which made a kink in the objective where it traded places with breakdown), and a run says only that
+it fell between the top intact level and the level that broke (or above the top intact level, if
+none broke). That probability P is one
 likelihood term a run, as a deviance residual √(−2 ln(P/P_best)) (P_best: the most any failure
 voltage could give the bracket). A level that held above the model's failure voltage is compared
 with the curve continued past it, through breakdown (a strength, which scatters) and loss of
