@@ -68,6 +68,12 @@ def force(d, l1, N, c, kappa, ak, aB, l2, Jm):
 def margin(kind, d, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect):
     """< 0 before the criterion is met. 0 EMI, 1 EB, 2 LT1, 3 LT2 (u = λ1i − λ2p^-1/2)."""
     f, E, df, dE = force(d, l1, N, c, kappa, ak, aB, l2, Jm)
+    return _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE)
+
+
+@njit(cache=True, error_model="numpy")
+def _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE):
+    """margin() given the force at δ (the scan evaluates it once for every criterion)."""
     phi2 = f / (l2 * l2 * E)
     if kind == 0:
         return f * dE - df * E  # Φ̃² = f/(λ2p² E) stops rising
@@ -96,29 +102,44 @@ def margin(kind, d, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect):
 
 
 @njit(cache=True, error_model="numpy")
-def first_root(kind, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc):
-    """δ at which the criterion is first met in (0, dc]: 0 if met at 0 V, NaN if not by dc (the scan
-    and bisection of analysis.roots)."""
-    if kind != 0 and margin(kind, 0.0, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect) >= 0.0:
-        return 0.0
-    if not dc > 0.0:
-        return math.nan
-    prev = 0.0
-    for j in range(1, SCAN + 1):
-        x = scan_point(j, dc)
-        if x > prev and margin(kind, x, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect) >= 0.0:
-            lo, hi = prev, x
+def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out):
+    """out[k]: δ at which criterion k (0 EMI, 1 EB, 2 LT1, 3 LT2) is first met in (0, dc]: 0 if met
+    at 0 V, NaN if not by dc. One scan for all four (the force once a scan point, the costly part
+    with many layers), then bisection of each bracket (analysis.roots)."""
+    found = np.zeros(4, dtype=np.bool_)
+    lo = np.zeros(4)
+    hi = np.zeros(4)
+    for k in range(4):
+        out[k] = math.nan
+        if k != 0 and margin(k, 0.0, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect) >= 0.0:
+            out[k] = 0.0
+            found[k] = True
+    if dc > 0.0:
+        prev = 0.0
+        for j in range(1, SCAN + 1):
+            if found.all():
+                break
+            x = scan_point(j, dc)
+            if x > prev:
+                f, E, df, dE = force(x, l1, N, c, kappa, ak, aB, l2, Jm)
+                for k in range(4):
+                    if not found[k] and _criterion(k, x, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE) >= 0.0:
+                        found[k] = True
+                        lo[k], hi[k] = prev, x
+                        out[k] = -1.0  # bracketed: bisected below
+            prev = max(prev, x)
+    for k in range(4):
+        if out[k] == -1.0:
+            a, b = lo[k], hi[k]
             for _ in range(BISECTIONS):
-                mid = midpoint(lo, hi)
-                if margin(kind, mid, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect) < 0.0:
-                    lo = mid
+                mid = midpoint(a, b)
+                if margin(k, mid, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect) < 0.0:
+                    a = mid
                 else:
-                    hi = mid
-                if converged(lo, hi):
+                    b = mid
+                if converged(a, b):
                     break
-            return hi
-        prev = max(prev, x)
-    return math.nan
+            out[k] = b
 
 
 @njit(cache=True, error_model="numpy")
@@ -130,8 +151,7 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
         B = Jm + 3.0 - l2 * l2
         lock = math.sqrt(0.5 * (B + math.sqrt(max(B * B - 4.0 / (l2 * l2), 0.0))))
     dc = min(v, (min(lm, lock) - l1) / (1.0 + sN1))
-    for k in range(4):
-        out_modes[k] = first_root(k, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc)
+    first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out_modes)
     out_modes[4] = dc if dc > 0.0 else 0.0
     d_fail = math.inf
     for k in range(5):
@@ -159,6 +179,7 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
             x = 0.5 * (lo + hi)
         dr = 1.0
         E = 1.0
+        s_prev = math.inf  # the last Newton step (inf: none yet, or a bisection)
         for _ in range(200):
             f, E, df, dE = force(x, l1, N, c, kappa, ak, aB, l2, Jm)
             r = f - q * E
@@ -169,12 +190,21 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
             else:
                 hi = x
             dr = df - q * dE
-            xn = x - r / dr if dr > 0 else 0.5 * (lo + hi)
+            newton = dr > 0
+            xn = x - r / dr if newton else 0.5 * (lo + hi)
             if not (lo <= xn <= hi):
+                newton = False
                 xn = math.sqrt(lo * hi) if (lo > 0.0 and hi > 1e3 * lo) else 0.5 * (lo + hi)
-            if abs(xn - x) <= 4.5e-16 * abs(xn) or hi - lo <= 4.5e-16 * hi:
+            step = abs(xn - x)
+            if step <= 4.5e-16 * abs(xn) or hi - lo <= 4.5e-16 * hi:
                 x = xn
                 break
+            # two Newton steps in a row show the quadratic rate, e_k+1 ~ s_k^3 / s_k-1^2: when that is
+            # below an ulp, this step lands on the root and the evaluation that would confirm it is saved
+            if newton and s_prev < math.inf and step * step * step <= 1e-17 * abs(xn) * s_prev * s_prev:
+                x = xn
+                break
+            s_prev = step if newton else math.inf
             x = xn
         out_delta[idx] = x
         slope = E / dr if dr > 0 else 0.0  # dδ/dq = E / r′
