@@ -56,6 +56,8 @@ class Analysis:
             "alpha_B": self.alpha_B,
             "failure": {"mode": self.failure_mode, "voltage": self.failure.voltage,
                         "lambda": self.failure.lam, "angle": self.failure.angle},
+            "breakdown": {"mode": (b := rupture(self))[0], "voltage": b[1].voltage, "lambda": b[1].lam,
+                          "angle": b[1].angle},
             "modes": {m: (None if s is None else {"voltage": s.voltage, "lambda": s.lam})
                       for m, s in self.modes.items()},
             "points": [{"voltage": float(v), "lambda": num(l), "angle": num(t)}

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from analysis.actuator import EPSILON_0, TABLE1, load_actuator
-from analysis.curve import MATERIALS, Analysis, analyse, gent_limit
+from analysis.curve import MATERIALS, Analysis, analyse, gent_limit, rupture
 from lab.units import deg, kv, mm, parse_voltage, parse_voltage_list
 
 
@@ -261,6 +261,9 @@ def format_table(r: Analysis, label: str) -> str:
            f"αk = {r.alpha_k:.6g}   αB = {r.alpha_B:.6g}",
            f"Failure: {r.failure_mode} at {kv(r.failure.voltage)}  (λ = {r.failure.lam:.6g}, "
            f"max angle = {deg(r.failure.angle)})",
+           *([] if (b := rupture(r))[0] == r.failure_mode else
+             [f"Breakdown: {b[0]} at {kv(b[1].voltage)}  (where the film gives way and a run stops; the loss of "
+              f"tension before it wrinkles the film but breaks nothing)"]),
            "Failure modes (first met along the curve):"]
     names = {"EMI": "electromechanical instability", "EB": "electrical breakdown",
              "LT1": "loss of tension, longitudinal", "LT2": "loss of tension, circumferential",

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from analysis.actuator import TABLE1
 from analysis.curve import analyse
 from tests.support.model_cases import CASES
 
@@ -31,6 +32,12 @@ def test_json_contract(tmp_path):
                               "angle": ref.failure.angle}
     assert set(doc["modes"]) == {"EMI", "EB", "LT1", "LT2", "STRETCH"}
     assert doc["modes"]["EMI"] is None
+    assert doc["breakdown"] == doc["failure"]  # breakdown comes first here: the film gives way at failure
+    t = tmp_path / "table1.toml"
+    t.write_text(TABLE1.to_toml())
+    d1 = json.loads(lab("model", str(t), "--json").stdout)  # loses tension at 1.7 kV, breaks down at 11.6
+    assert d1["failure"]["mode"] == "LT1" and d1["breakdown"]["mode"] == "EB"
+    assert d1["breakdown"]["voltage"] == d1["modes"]["EB"]["voltage"] > 6 * d1["failure"]["voltage"]
     assert [pt["voltage"] for pt in doc["points"]] == [0, 1000, 2000, 9000]
     assert doc["points"][2]["angle"] == ref.angle[2]
     assert doc["points"][3] == {"voltage": 9000, "lambda": None, "angle": None}  # beyond failure
