@@ -26,10 +26,11 @@ from .gent import _G, _g
 from .roots import BISECTIONS, SCAN, converged, midpoint, scan_point
 
 @njit(cache=True, error_model="numpy")
-def _gg_diff(d, l1, l2, Jm):
-    """G g(λ) − G g(λ1i) at λ = λ1i + d, without cancellation as d → 0 (the identities of analysis.gent)."""
+def _gg_diff(d, l1, l2, Jm, G1):
+    """G g(λ) − G g(λ1i) at λ = λ1i + d, without cancellation as d → 0 (the identities of analysis.gent);
+    G1 = G(λ1i), the same for every layer."""
     lam = l1 + d
-    G, G1 = _G(lam, l2, Jm), _G(l1, l2, Jm)
+    G = _G(lam, l2, Jm)
     il2 = 1.0 / (l2 * l2)
     dJ = (lam + l1) * (1.0 - il2 / (lam * lam * l1 * l1))
     dg = 1.0 + il2 * (lam * lam + lam * l1 + l1 * l1) / (lam ** 3 * l1 ** 3)
@@ -51,12 +52,32 @@ def force(d, l1, N, c, kappa, ak, aB, l2, Jm):
     df = 0.5 * ak + aB
     E = 0.0
     dE = 0.0
+    if Jm >= 1e299:  # neo-Hookean: G = Jm/(Jm − J) is 1 to the last bit, so its terms are left out
+        il2 = 1.0 / (l2 * l2)
+        l13 = l1 * l1 * l1
+        for n in range(N + 2):
+            w = 1.0 + n * c
+            s = kappa * n * 0.5 * c
+            a1 = 1.0 + s
+            la = l1 + a1 * d  # the active half's layer n; lb the concave half's
+            lb = l1 - s * d
+            # (1+s) [g(λn) − g1] − s [g(λ'n) − g1], each difference d·(its divided difference of g)
+            ga = 1.0 + il2 * (la * la + la * l1 + l1 * l1) / (la * la * la * l13)
+            gb = 1.0 + il2 * (lb * lb + lb * l1 + l1 * l1) / (lb * lb * lb * l13)
+            f += w * d * (a1 * a1 * ga + s * s * gb)
+            df += w * (a1 * a1 * (1.0 + 3.0 * il2 / (la * la * la * la))
+                       + (s * s * (1.0 + 3.0 * il2 / (lb * lb * lb * lb)) if s > 0 else 0.0))
+            if 1 <= n <= N:
+                E += w * a1 * la
+                dE += w * a1 * a1
+        return f, E, df, dE
+    G1 = _G(l1, l2, Jm)
     for n in range(N + 2):
         w = 1.0 + n * c
         s = kappa * n * 0.5 * c
         la = l1 + (1.0 + s) * d
         # (1+s) Gg(λn) − s Gg(λ'n) − Gg(λ1i) = (1+s)[Gg(λn) − Gg1] − s[Gg(λ'n) − Gg1]
-        f += w * ((1.0 + s) * _gg_diff((1.0 + s) * d, l1, l2, Jm) - s * _gg_diff(-s * d, l1, l2, Jm))
+        f += w * ((1.0 + s) * _gg_diff((1.0 + s) * d, l1, l2, Jm, G1) - s * _gg_diff(-s * d, l1, l2, Jm, G1))
         df += w * ((1.0 + s) ** 2 * _gg_prime(la, l2, Jm) + (s * s * _gg_prime(l1 - s * d, l2, Jm) if s > 0 else 0.0))
         if 1 <= n <= N:
             E += w * (1.0 + s) * la
