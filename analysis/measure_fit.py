@@ -163,7 +163,7 @@ class _Model:
         return a, res, theta
 
     def _interval(self, vf: float) -> np.ndarray:
-        """The breakdown, drawn about the model's failure voltage with a 3 % σ, fell between each run's
+        """The breakdown, drawn about ``vf`` (where the film gives way) with a 3 % σ, fell between each run's
         top intact level and the level that broke (or above the top intact level, if none broke): one
         deviance residual per run, √(−2 ln(P/P_best)), so that the sum of squares is the censored
         likelihood's up to a constant that does not depend on the parameters."""
