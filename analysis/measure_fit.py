@@ -400,9 +400,10 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                                      "prior": {"value": float(data.length), "sigma": float(data.length_sigma)},
                                      "note": "the model's La at the fit, against the measured one"}
     intact = data.volts[data.volts > 0]
+    gives_mode, gives = rupture(res)
     censored = {"intact_levels_up_to": float(intact.max()) if intact.size else None,
                 "levels_above_model_failure": int(np.count_nonzero(data.volts > res.failure.voltage)),
-                "model_breakdown": float(rupture(res)[1].voltage), "model_breakdown_mode": rupture(res)[0],
+                "model_breakdown": float(gives.voltage), "model_breakdown_mode": gives_mode,
                 "observed_breakdown": data.observed_failure, "units": "V",
                 "method": censoring,
                 "rule": (f"interval-censored: the breakdown is drawn about the model's breakdown (where the film "

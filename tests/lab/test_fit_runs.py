@@ -259,8 +259,8 @@ def test_the_fits_jacobian_matches_finite_differences_and_the_fit_sits_off_the_o
     distances) agree with finite differences through the whole model. Seed 3 of the (μ, k) coverage
     case: its minimum lay where loss of tension overtook breakdown, a kink in the first of all modes
     that the polish stalled on (χ² 14.75 to 14.83 from one start to the next); censored about where the
-    film gives way, its profile in μ is smooth, every start polishes to the same χ², the model's
-    breakdown is EB although the paper's failure is LT2, and the fit reports what it censored about."""
+    film gives way, its profile in μ is smooth with the fit at its floor, the model's breakdown is EB
+    although the paper's failure is LT2, and the fit reports what it censored about."""
     from scipy.optimize._numdiff import approx_derivative
 
     from analysis.measure_fit import _Model
@@ -306,3 +306,21 @@ def test_lab_fit_points_a_spring_fitted_apart_to_one_spring(prior_off):
     r = subprocess.run([*base, "--free", "shear_modulus,spring_modulus"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "GPa" in r.stdout and "note:" not in r.stdout
+
+
+def test_through_lab_run_a_film_holds_past_its_loss_of_tension_and_breaks_down_where_it_gives_way(tmp_path):
+    """End to end on the simulated bench, without scatter: a world that loses tension at 5.41 kV and
+    breaks down at 5.66 kV held the 5.5 kV level and broke at 5.75 kV, the first level past its
+    breakdown; the run file says so, and the fit's censoring centre is that breakdown."""
+    t = DEFAULT_BENCH.read_text().replace("breakdown_spread = 0.03", "breakdown_spread = 0.0").replace(
+        "[sim.faults]", "[sim.truth]\nshear_modulus = 12e3\nspring_rate = 260.0\n\n[sim.faults]")
+    world = bench_from_toml(t).sim["truth_actuator"]
+    res = analyse(world)
+    assert res.failure_mode == "LT2" and 5250 < res.failure.voltage < 5500 < res.modes["EB"].voltage < 5750
+    path = tmp_path / "run.h5"
+    out = lab_run_in_process(path, t)
+    assert out.status == "completed" and "breakdown" in out.reason, out.reason
+    r, prior = measurement_points(path)
+    assert r.observed_failure == 5750.0 and r.volts.max() == 5500.0
+    fit = fit_readings(prior, r, ["shear_modulus"], profile=False)
+    assert fit.censored["model_breakdown_mode"] == "EB" and fit.censored["observed_breakdown"] == 5750.0
