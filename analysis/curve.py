@@ -259,18 +259,28 @@ def _analyse_gent(a: Actuator, V: np.ndarray) -> Analysis:
 
 def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> Analysis:
     from . import layers as pl
+    from .layer_sum import gram_rules
 
     if material not in MATERIALS:
         raise InputError(f"material must be one of {', '.join(MATERIALS)}, got {material!r}")
     if not np.all(np.isfinite(V)):
         raise InputError("voltages: every voltage must be finite")
-    base = analyse(a, (), material)  # the rest state is the uniform model's (no bending, no correction)
+    # the rest state is the uniform model's (no bending, no correction), its warnings too
     Jm = gent_limit(a) if material == "gent" else 1e300
-    l1, l2 = base.lambda_1i, a.prestretch_circ
-    u, v = _margins(a, l1, material, Jm)
+    l2 = a.prestretch_circ
+    if material == "gent":
+        base = analyse(a, (), material)  # and Gent's lock-up note
+        l1, warnings = base.lambda_1i, list(base.warnings)
+        u, v = _margins(a, l1, material, Jm)
+    else:
+        from .kernel import initial_stretch
+
+        l1, u, v = initial_stretch(a.S0, a.alpha_k, l2, a.lambda_free)
+        warnings = validity_warnings(a, l1, u, v)
     modes_d, delta = np.empty(len(MODES)), np.empty(V.size)
+    X, W = gram_rules(a.active_layers + 1)
     pl.solve(l1, u, v, a.active_layers, a.c, kappa, a.S1, a.alpha_k, a.alpha_B, l2, a.lambda_free,
-             a.stretch_limit, Jm, a.breakdown_field_tilde, a.voltage_scale, V, modes_d, delta)
+             a.stretch_limit, Jm, a.breakdown_field_tilde, a.voltage_scale, V, modes_d, delta, X, W)
 
     def state(dm: float) -> ModeState:
         f, E, _, _ = pl.force(dm, l1, a.active_layers, a.c, kappa, a.alpha_k, a.alpha_B, l2, Jm)
@@ -283,7 +293,7 @@ def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> 
     fail = modes[failure_mode]
     assert fail is not None
     return Analysis(a, l1, l1 * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes, V, l1 + delta,
-                    delta * a.angle_scale, list(base.warnings))
+                    delta * a.angle_scale, warnings)
 
 
 def _margins(a: Actuator, l1: float, material: str, Jm: float) -> tuple[float, float]:

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from .gent import _G, _g
+from .layer_sum import SIZES, rule_index
 from .roots import BISECTIONS, SCAN, converged, midpoint, scan_point
 
 @njit(cache=True, error_model="numpy")
@@ -85,15 +86,69 @@ def force(d, l1, N, c, kappa, ak, aB, l2, Jm):
     return f, E, df, dE
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _term(n, d, l1, c, kappa, l2, Jm, G1):
+    """Layer n's share of (f, df/dδ), for any real n (a rule's node): the summand of force()."""
+    w = 1.0 + n * c
+    s = kappa * n * 0.5 * c
+    a1 = 1.0 + s
+    la = l1 + a1 * d
+    lb = l1 - s * d
+    if Jm >= 1e299:  # g's divided difference (λ² + λλ1i + λ1i²)/(λ³λ1i³λ2p²) as (1/λ + λ1i/λ² + λ1i²/λ³)/(λ1i³λ2p²)
+        il2 = 1.0 / (l2 * l2)
+        k3 = il2 / (l1 * l1 * l1)
+        ia = 1.0 / la
+        ib = 1.0 / lb
+        ga = 1.0 + k3 * ia * (1.0 + l1 * ia * (1.0 + l1 * ia))
+        gb = 1.0 + k3 * ib * (1.0 + l1 * ib * (1.0 + l1 * ib))
+        ia2 = ia * ia
+        ib2 = ib * ib
+        return (w * d * (a1 * a1 * ga + s * s * gb),
+                w * (a1 * a1 * (1.0 + 3.0 * il2 * ia2 * ia2) + s * s * (1.0 + 3.0 * il2 * ib2 * ib2)))
+    return (w * (a1 * _gg_diff(a1 * d, l1, l2, Jm, G1) - s * _gg_diff(-s * d, l1, l2, Jm, G1)),
+            w * (a1 * a1 * _gg_prime(la, l2, Jm) + (s * s * _gg_prime(lb, l2, Jm) if s > 0 else 0.0)))
+
+
 @njit(cache=True, error_model="numpy")
-def margin(kind, d, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect):
+def load_sums(N, c, kappa):
+    """(P1, P2) = Σ_{n=1}^{N} (1+nc)(1+s)^k, k = 1, 2 (s = κnc/2), from the power sums: E = λ1i P1 + δ P2."""
+    s = 0.5 * kappa * c
+    S1 = N * (N + 1.0) / 2.0
+    S2 = S1 * (2.0 * N + 1.0) / 3.0
+    P1 = N + (c + s) * S1 + c * s * S2
+    P2 = N + (c + 2.0 * s) * S1 + (2.0 * c * s + s * s) * S2 + c * s * s * S1 * S1
+    return P1, P2
+
+
+@njit(cache=True, error_model="numpy", inline="always")  # no call: its array arguments cost refcounts
+def force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo):
+    """force() with the film's layer sum by the fewest-node Gauss rule that meets 1e-18 (analysis.layer_sum),
+    the direct sum where none does. X, W = gram_rules(N + 1); geo = (lo, hi, P1, P2, λ0, λ1iλ2p² − 1): the
+    film's singular stretches, load_sums() and the criteria's constants."""
+    if N + 2 <= 4:
+        return force(d, l1, N, c, kappa, ak, aB, l2, Jm)
+    k = rule_index(d, l1, N, c, kappa, geo[0], geo[1])
+    if k < 0:
+        return force(d, l1, N, c, kappa, ak, aB, l2, Jm)
+    G1 = _G(l1, l2, Jm) if Jm < 1e299 else 1.0
+    f = (0.5 * ak + aB) * d
+    df = 0.5 * ak + aB
+    for j in range(SIZES[k]):
+        t, dt = _term(X[k, j], d, l1, c, kappa, l2, Jm, G1)
+        f += W[k, j] * t
+        df += W[k, j] * dt
+    return f, l1 * geo[2] + d * geo[3], df, geo[3]
+
+
+@njit(cache=True, error_model="numpy", inline="always")  # no call: its array arguments cost refcounts
+def margin(kind, d, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, X, W, geo):
     """< 0 before the criterion is met. 0 EMI, 1 EB, 2 LT1, 3 LT2 (u = λ1i − λ2p^-1/2)."""
-    f, E, df, dE = force(d, l1, N, c, kappa, ak, aB, l2, Jm)
-    return _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE)
+    f, E, df, dE = force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+    return _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo)
 
 
-@njit(cache=True, error_model="numpy")
-def _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE):
+@njit(cache=True, error_model="numpy", inline="always")  # no call: its array arguments cost refcounts
+def _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo):
     """margin() given the force at δ (the scan evaluates it once for every criterion)."""
     phi2 = f / (l2 * l2 * E)
     if kind == 0:
@@ -102,86 +157,131 @@ def _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE):
     if kind == 1:
         lam_out = l1 + d + sN * d
         return phi2 * lam_out * lam_out * l2 * l2 - Ect * Ect
-    worst = -math.inf
-    l0 = l2 ** -0.5
-    s2 = math.expm1(1.5 * math.log1p(l2 - 1.0)) + u * l2 * l2  # λ1i λ2p² − 1, without cancellation
-    for n in range(0, N + 2):
+    l0, s2 = geo[4], geo[5]
+    # the concave half (no field): λ' ≤ λ0 (LT1), λ'λ2p² ≤ 1 (LT2), first in its outermost layer
+    sM = kappa * (N + 1) * 0.5 * c
+    worst = -(u - sM * d) if kind == 2 else -(s2 - sM * d * l2 * l2)
+    # the active half: with the field each neo-Hookean margin is a λ² + b/λ² convex in λ², without it
+    # one falling in λ, so its worst layer is one of n = 0, 1, N, N + 1; a Gent film's, any
+    nh = Jm >= 1e299
+    ends = nh and N + 2 > 4
+    for j in range(4 if ends else N + 2):
+        n = (j if j < 2 else N + j - 2) if ends else j
         s = kappa * n * 0.5 * c
         la = l1 + d + s * d
-        G = _G(la, l2, Jm)
+        G = 1.0 if nh else _G(la, l2, Jm)
         field = phi2 * la * la * l2 * l2 if 1 <= n <= N else 0.0
-        if kind == 2:
-            # active half: μG(λ² − λ⁻²λ2p⁻²) ≤ εE²; concave half (no field): λ' ≤ λ0
+        if kind == 2:  # μG(λ² − λ⁻²λ2p⁻²) ≤ εE²
             m_a = field - G * (u + (1.0 + s) * d) * (la + l0) * (la * la + l0 * l0) / (la * la)
-            m_i = -(u - s * d)
-        else:
-            # μG(λ2p² − λ⁻²λ2p⁻²) ≤ εE², with λ²λ2p⁴ − 1 = (λλ2p² − 1)(λλ2p² + 1)
+        else:  # μG(λ2p² − λ⁻²λ2p⁻²) ≤ εE², with λ²λ2p⁴ − 1 = (λλ2p² − 1)(λλ2p² + 1)
             m_a = field - G * (s2 + (1.0 + s) * d * l2 * l2) * (la * l2 * l2 + 1.0) / (la * la * l2 * l2)
-            m_i = -(s2 - s * d * l2 * l2)
-        worst = max(worst, m_a, m_i if n > 0 else -math.inf)
+        worst = max(worst, m_a)
     return worst
 
 
 @njit(cache=True, error_model="numpy")
-def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out):
+def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out, X, W, geo):
     """out[k]: δ at which criterion k (0 EMI, 1 EB, 2 LT1, 3 LT2) is first met in (0, dc]: 0 if met
     at 0 V, NaN if not by dc. One scan for all four (the force once a scan point, the costly part
-    with many layers), then bisection of each bracket (analysis.roots)."""
+    with many layers), then each bracket closed to an ulp by the Illinois method (regula falsi that
+    halves the margin at an end kept twice: superlinear, ~10 margins instead of bisection's ~50),
+    bisecting where the bracket spans decades or after 20 steps."""
     found = np.zeros(4, dtype=np.bool_)
     lo = np.zeros(4)
     hi = np.zeros(4)
+    m_lo = np.zeros(4)
+    m_hi = np.zeros(4)
+    m_prev = np.zeros(4)
+    left = 4
+    f, E, df, dE = force_q(0.0, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
     for k in range(4):
         out[k] = math.nan
-        if k != 0 and margin(k, 0.0, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect) >= 0.0:
+        m_prev[k] = _criterion(k, 0.0, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo)
+        if k != 0 and m_prev[k] >= 0.0:
             out[k] = 0.0
             found[k] = True
+            left -= 1
     if dc > 0.0:
         prev = 0.0
         for j in range(1, SCAN + 1):
-            if found.all():
+            if left == 0:
                 break
             x = scan_point(j, dc)
             if x > prev:
-                f, E, df, dE = force(x, l1, N, c, kappa, ak, aB, l2, Jm)
+                f, E, df, dE = force_q(x, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
                 for k in range(4):
-                    if not found[k] and _criterion(k, x, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE) >= 0.0:
+                    if found[k]:
+                        continue
+                    m = _criterion(k, x, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo)
+                    if m >= 0.0:
                         found[k] = True
-                        lo[k], hi[k] = prev, x
-                        out[k] = -1.0  # bracketed: bisected below
+                        left -= 1
+                        lo[k], hi[k], m_lo[k], m_hi[k] = prev, x, m_prev[k], m
+                        out[k] = -1.0  # bracketed: closed below
+                    m_prev[k] = m
             prev = max(prev, x)
     for k in range(4):
         if out[k] == -1.0:
-            a, b = lo[k], hi[k]
-            for _ in range(BISECTIONS):
-                mid = midpoint(a, b)
-                if margin(k, mid, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect) < 0.0:
-                    a = mid
-                else:
-                    b = mid
+            a, b, fa, fb = lo[k], hi[k], m_lo[k], m_hi[k]  # fa < 0 <= fb
+            side = 0
+            for it in range(BISECTIONS):
                 if converged(a, b):
                     break
+                x = b - fb * (b - a) / (fb - fa)
+                if it >= 20 or not (a < x < b) or (a > 0.0 and b > 1e3 * a) or a == 0.0:
+                    x = midpoint(a, b)
+                fx = margin(k, x, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, X, W, geo)
+                if fx < 0.0:
+                    a, fa = x, fx
+                    if side == -1:
+                        fb *= 0.5
+                    side = -1
+                else:
+                    b, fb = x, fx
+                    if side == 1:
+                        fa *= 0.5
+                    side = 1
             out[k] = b
 
 
 @njit(cache=True, error_model="numpy")
-def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts, out_modes, out_delta):
-    """Failure analysis (EMI, EB, LT1, LT2, STRETCH) and δ at each |voltage|; returns δc."""
+def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts, out_modes, out_delta, X, W):
+    """Failure analysis (EMI, EB, LT1, LT2, STRETCH) and δ at each |voltage|; returns δc. X, W:
+    analysis.layer_sum.gram_rules(N + 1).
+
+    The curve ends where the outermost layer of the active half reaches the stretch limit (or Gent's
+    lock-up), or where the concave half's outermost one would be crushed to nothing (or, Gent, lock in
+    compression): past that no stretch is physical, and the concave half has long lost its tension
+    and the film broken down (f → ∞ there). STRETCH is the first of these only."""
     sN1 = kappa * (N + 1) * 0.5 * c  # the outermost layer of the active half: λ_{N+1} = λ1i + (1 + s)δ
-    lock = math.inf
+    lock, lo = math.inf, 0.0
     if math.isfinite(Jm) and Jm < 1e299:
         B = Jm + 3.0 - l2 * l2
-        lock = math.sqrt(0.5 * (B + math.sqrt(max(B * B - 4.0 / (l2 * l2), 0.0))))
+        root = math.sqrt(max(B * B - 4.0 / (l2 * l2), 0.0))
+        lock = math.sqrt(0.5 * (B + root))
+        lo = math.sqrt(2.0 / (l2 * l2 * (B + root)))  # the other root of I1 − 3 = Jm, without cancellation
+    P1, P2 = load_sums(N, c, kappa)
+    s2 = math.expm1(1.5 * math.log1p(l2 - 1.0)) + u * l2 * l2  # λ1i λ2p² − 1, without cancellation
+    geo = np.array([lo, lock, P1, P2, l2 ** -0.5, s2])
     dc = min(v, (min(lm, lock) - l1) / (1.0 + sN1))
-    first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out_modes)
-    out_modes[4] = dc if dc > 0.0 else 0.0
+    crush = (l1 - lo) / sN1 * (1.0 - 1e-12) if sN1 > 0.0 else math.inf
+    first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, min(dc, crush), out_modes, X, W, geo)
+    out_modes[4] = math.nan if crush < dc else (dc if dc > 0.0 else 0.0)
+    dc = min(dc, crush)
     d_fail = math.inf
     for k in range(5):
         if out_modes[k] == out_modes[k] and out_modes[k] < d_fail:
             d_fail = out_modes[k]
-    f, E, _, _ = force(d_fail, l1, N, c, kappa, ak, aB, l2, Jm)
+    f, E, _, _ = force_q(d_fail, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
     phi2_fail = f / (l2 * l2 * E) if d_fail > 0.0 else 0.0
-    order = np.argsort(np.abs(volts), kind="mergesort")
+    order = np.arange(volts.size)  # a ramp comes sorted: no sort to pay for
+    for i in range(1, volts.size):
+        if abs(volts[i]) < abs(volts[i - 1]):
+            order = np.argsort(np.abs(volts), kind="mergesort")
+            break
     d, slope, q_prev = 0.0, 0.0, 0.0
+    d2, slope2, q2 = math.nan, 0.0, 0.0  # the root before the last, for the cubic predictor
+    xe, dfe, dEe = math.nan, 0.0, 0.0  # the last force evaluation: where, and its derivatives (r″ from them)
     for idx in order:
         phi = abs(volts[idx]) / vscale
         q = phi * phi * l2 * l2
@@ -193,16 +293,24 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
             continue
         lo, hi = d, d_fail
         x = d + slope * (q - q_prev)  # first-order predictor from the previous root (0 V: the slope at rest)
+        if d2 == d2 and q_prev > q2:  # cubic Hermite through the last two roots and their slopes dδ/dq
+            h = q_prev - q2
+            t = (q - q2) / h
+            x = ((2.0 * t - 3.0) * t * t + 1.0) * d2 + ((t - 2.0) * t + 1.0) * t * h * slope2 \
+                + (3.0 - 2.0 * t) * t * t * d + (t - 1.0) * t * t * h * slope
         if d == 0.0:
-            _, E0, df0, _ = force(0.0, l1, N, c, kappa, ak, aB, l2, Jm)
+            _, E0, df0, _ = force_q(0.0, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
             x = q * E0 / df0
         if not (lo <= x < hi):
             x = 0.5 * (lo + hi)
         dr = 1.0
         E = 1.0
         s_prev = math.inf  # the last Newton step (inf: none yet, or a bisection)
+        first = True
         for _ in range(200):
-            f, E, df, dE = force(x, l1, N, c, kappa, ak, aB, l2, Jm)
+            f, E, df, dE = force_q(x, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+            x_old, df_old, dE_old = xe, dfe, dEe
+            xe, dfe, dEe = x, df, dE
             r = f - q * E
             if r == 0.0:
                 break
@@ -220,14 +328,23 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
             if step <= 4.5e-16 * abs(xn) or hi - lo <= 4.5e-16 * hi:
                 x = xn
                 break
+            # one Newton step from a close prediction leaves an error of about |r″/(2r′)| step², r″ the
+            # secant of r′ = f′ − qE′ back to the last point evaluated: below an ulp, it is the root
+            if newton and first and x_old == x_old and x_old != x:
+                r2 = (dr - (df_old - q * dE_old)) / (x - x_old)
+                if abs(r2) * step * step <= 1e-17 * abs(xn) * dr:
+                    x = xn
+                    break
             # two Newton steps in a row show the quadratic rate, e_k+1 ~ s_k^3 / s_k-1^2: when that is
             # below an ulp, this step lands on the root and the evaluation that would confirm it is saved
             if newton and s_prev < math.inf and step * step * step <= 1e-17 * abs(xn) * s_prev * s_prev:
                 x = xn
                 break
             s_prev = step if newton else math.inf
+            first = False
             x = xn
         out_delta[idx] = x
+        d2, slope2, q2 = d, slope, q_prev
         slope = E / dr if dr > 0 else 0.0  # dδ/dq = E / r′
         d, q_prev = x, q
     return dc

@@ -33,4 +33,7 @@ def midpoint(lo, hi):
 
 @njit(cache=True, error_model="numpy")
 def converged(lo, hi):
-    return hi - lo <= 1e-16 * hi
+    """The bracket is an ulp or two wide: no double lies strictly between its ends, or it is within 1e-16.
+    (1e-16 alone is below an ulp at every magnitude, so it never held and every bisection ran BISECTIONS.)"""
+    m = 0.5 * (lo + hi)
+    return hi - lo <= 1e-16 * hi or m <= lo or m >= hi

@@ -222,7 +222,7 @@ def layer_tier(a: Actuator, t_nh: float) -> None:
         b = a.with_(active_layers=N)
         u, pl = analyse(b), analyse(b, (), "neo-hookean", "per-layer")
         V = np.linspace(0, 0.999 * pl.failure.voltage, 1000)
-        t, _ = timed(lambda: analyse(b, V, "neo-hookean", "per-layer"), repeat=3)
+        t, _ = timed(lambda: analyse(b, V, "neo-hookean", "per-layer"), repeat=20)  # best of 20, as tier 1
         ref_err = ""
         if N in (1, 10, 50):
             ref = LayersReference(b)

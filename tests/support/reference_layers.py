@@ -48,6 +48,10 @@ class LayersReference(Reference):
     def modes(self) -> dict:
         l2, l1 = self.l2p, self.lam1i
         top = min(self.lf, l1 + (self.lam_m - l1) / (1 + (self.N + 1) * self.c / 2))
+        # the concave half's outermost layer, l1 − (N+1)(c/2)(λ − l1), would be crushed to nothing beyond
+        crush = l1 + l1 / ((self.N + 1) * self.c / 2) * (1 - mp.mpf(10) ** -12)
+        stretch = top < crush
+        top = min(top, crush)
 
         def eb(x):
             n, la, _ = self.stretches(x)[self.N]
@@ -69,7 +73,7 @@ class LayersReference(Reference):
         out = {"EMI": None}
         for m, h in (("EB", eb), ("LT1", lt(1)), ("LT2", lt(2))):
             out[m] = self._first(h, l1, top)
-        out["STRETCH"] = max(top, l1)
+        out["STRETCH"] = max(top, l1) if stretch else None
         self.lam_c = top
         return out
 

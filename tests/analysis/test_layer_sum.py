@@ -1,0 +1,115 @@
+"""Tier 3's layer sum in O(1): the Gauss rule of the counting measure against the direct sum, the
+curve's end where the concave half would be crushed, and the fast path of a dense curve against
+each voltage solved alone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from analysis import layers as pl
+from analysis.curve import _margins, analyse, gent_limit
+from analysis.layer_sum import SIZES, gram_rules, rule_index
+from analysis.roots import converged
+from tests.support.model_cases import CASES, CONSISTENT
+
+
+@pytest.mark.parametrize("M", [10, 101, 501])
+def test_each_rule_sums_polynomials_of_degree_2m_minus_1_exactly(M):
+    X, W = gram_rules(M)
+    n = np.arange(M + 1.0)
+    for k, m in enumerate(SIZES.tolist()):
+        if m >= M + 1:
+            assert not W[k].any()  # as many nodes as points: the direct sum, no rule
+            continue
+        assert np.all(W[k, :m] > 0) and np.all((X[k, :m] > 0) & (X[k, :m] < M))
+        for p in (0, 1, 3, 2 * m - 1):
+            t = (n / M) ** p  # scaled: exact sums of O(M) size
+            assert np.dot(W[k, :m], (X[k, :m] / M) ** p) == pytest.approx(math.fsum(t), rel=1e-12), (M, m, p)
+
+
+def _geo(a, material):
+    N, l2 = a.active_layers, a.prestretch_circ
+    Jm = gent_limit(a) if material == "gent" else 1e300
+    l1 = analyse(a, (), material).lambda_1i
+    u, _ = _margins(a, l1, material, Jm)
+    lock, lo = math.inf, 0.0
+    if material == "gent":
+        B = Jm + 3 - l2 * l2
+        root = math.sqrt(B * B - 4 / (l2 * l2))
+        lock, lo = math.sqrt(0.5 * (B + root)), math.sqrt(2 / (l2 * l2 * (B + root)))
+    P1, P2 = pl.load_sums(N, a.c, 1.0)
+    return l1, Jm, np.array([lo, lock, P1, P2, l2 ** -0.5, 0.0])
+
+
+@pytest.mark.parametrize("material", ["neo-hookean", "gent"])
+@pytest.mark.parametrize("N,thick", [(30, 1), (200, 1), (500, 1), (100, 2)])
+def test_the_rule_matches_the_direct_sum_up_to_where_the_curve_ends(material, N, thick):
+    """Up to the concave half's crush (or compressive lock-up), where the nearest singularity comes
+    within a layer of the sum and the rule gives way to the direct sum; 4000 points, log and linear."""
+    a = CONSISTENT.with_(active_layers=N, film_thickness=CONSISTENT.film_thickness * thick, gent_limit=40.0)
+    l1, Jm, geo = _geo(a, material)
+    X, W = gram_rules(N + 1)
+    sN1 = (N + 1) * 0.5 * a.c
+    top = min((l1 - geo[0]) / sN1, (min(a.stretch_limit, geo[1]) - l1) / (1 + sN1))
+    used = set()
+    worst = 0.0
+    for d in np.concatenate([np.geomspace(1e-12, 1, 1000), np.linspace(0, 1, 3001)[1:]]) * top:
+        used.add(rule_index(d, l1, N, a.c, 1.0, geo[0], geo[1]))
+        q = pl.force_q(d, l1, N, a.c, 1.0, a.alpha_k, a.alpha_B, a.prestretch_circ, Jm, X, W, geo)
+        e = pl.force(d, l1, N, a.c, 1.0, a.alpha_k, a.alpha_B, a.prestretch_circ, Jm)
+        worst = max(worst, max(abs(q[i] / e[i] - 1) for i in range(4)))
+    assert worst < 1e-13
+    assert 0 in used and len(used) >= 4  # the test saw several rules
+    if top == (l1 - geo[0]) / sN1:
+        assert -1 in used  # and, near the crush, the direct sum
+
+
+def test_rule_index_falls_back_to_the_direct_sum():
+    a = CONSISTENT.with_(active_layers=2)
+    assert rule_index(0.1, 3.0, 2, a.c, 1.0, 0.0, math.inf) == -1  # four layers: no rule is cheaper
+    # a singularity among the layers: the concave half's layer 50 of 100 would be crushed at this δ
+    l1, c = 0.6, 0.0145
+    assert rule_index(l1 / (50 * 0.5 * c), l1, 100, c, 1.0, 0.0, math.inf) == -1
+    assert rule_index(1e-6, l1, 100, c, 1.0, 0.0, math.inf) == 0
+
+
+def test_the_curve_ends_where_the_concave_half_would_be_crushed():
+    """500 layers: the concave half's outermost layer reaches zero stretch long before the stretch
+    limit; loss of tension and breakdown come first, and STRETCH is not reached."""
+    a = CONSISTENT.with_(active_layers=500)
+    r = analyse(a, (), layers="per-layer")
+    crush = r.lambda_1i / (501 * 0.5 * a.c)
+    assert r.modes["STRETCH"] is None
+    assert r.failure_mode == "LT1"
+    for m in ("EB", "LT2"):
+        assert 0 < r.modes[m].lam - r.lambda_1i < crush
+    few = analyse(CONSISTENT.with_(active_layers=10), (), layers="per-layer")
+    assert few.modes["STRETCH"] is not None  # 10 layers: the stretch limit comes first
+
+
+@pytest.mark.parametrize("N", [1, 10, 500])
+@pytest.mark.parametrize("material", ["neo-hookean", "gent"])
+def test_a_dense_curve_matches_each_voltage_solved_alone(N, material):
+    """A dense ramp takes one force evaluation a voltage (a cubic predictor and a one-step stop);
+    each voltage alone takes the full Newton path that the reference tests check."""
+    a = CONSISTENT.with_(active_layers=N, gent_limit=40.0)
+    r = analyse(a, (), material, "per-layer")
+    V = np.linspace(0, 0.999 * r.failure.voltage, 1000)
+    dense = analyse(a, V, material, "per-layer").angle
+    rng = np.random.default_rng(N)
+    pick = rng.choice(np.arange(1, 1000), 40, replace=False)
+    alone = np.array([analyse(a, [V[i]], material, "per-layer").angle[0] for i in pick])
+    assert np.max(np.abs(dense[pick] / alone - 1)) < 4e-15
+    shuffled = rng.permutation(1000)
+    again = analyse(a, V[shuffled], material, "per-layer").angle
+    assert np.max(np.abs(again - dense[shuffled]) / np.maximum(dense[shuffled], 1e-300)) < 4e-15  # the sorted path
+
+
+def test_converged_at_adjacent_doubles():
+    """1e-16 of the upper end is below an ulp: the bracket is closed when no double lies inside."""
+    for x in (0.2, 1.0, 3.7, 1e-30):
+        assert converged(x, np.nextafter(x, 2 * x))
+        assert not converged(x, x * (1 + 1e-12))
