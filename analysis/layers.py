@@ -12,7 +12,9 @@ generalised force and the electrical load become weighted sums over the layers,
 so that f(0) is the paper's (the rest state is its equilibrium), and κ = 0 is exactly the paper's
 uniform model (tier 1, or tier 2 with a Gent film). Breakdown is met first in the outermost active
 layer; loss of tension in any active layer (with its field) or inactive concave layer (without);
-the stretch limit and Gent's lock-up in the outermost layer of the active half.
+the stretch limit and Gent's lock-up in the outermost layer of the active half. The curve ends
+where the concave half's outermost layer would be crushed (or lock in compression). The layer sum
+is O(1) in N by a Gauss rule over the layers (analysis.layer_sum).
 """
 
 from __future__ import annotations
@@ -312,13 +314,13 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
             x_old, df_old, dE_old = xe, dfe, dEe
             xe, dfe, dEe = x, df, dE
             r = f - q * E
+            dr = df - q * dE  # before the exit on r = 0: the next voltage's predictor takes its slope
             if r == 0.0:
                 break
             if r < 0.0:
                 lo = x
             else:
                 hi = x
-            dr = df - q * dE
             newton = dr > 0
             xn = x - r / dr if newton else 0.5 * (lo + hi)
             if not (lo <= xn <= hi):
