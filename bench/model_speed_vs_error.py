@@ -234,7 +234,7 @@ def layer_tier(a: Actuator, t_nh: float) -> None:
             ref_err = f"{max(e + [abs(float((mp.mpf(pl.failure.voltage) - rv) / rv))]):.1e}"
         print(f"{N:>5}{u.failure.voltage / 1e3:>13.4f} kV{pl.failure.voltage / 1e3:>9.4f} kV"
               f"{abs(u.failure.voltage / pl.failure.voltage - 1):>9.1%}{np.degrees(u.failure.angle):>19.1f}°"
-              f"{np.degrees(pl.failure.angle):>10.1f}°{t * 1e3:>11.3f} ms{t / t_nh:>10.0f}x{ref_err:>14}")
+              f"{np.degrees(pl.failure.angle):>10.1f}°{t * 1e3:>11.3f} ms{t / t_nh:>10.1f}x{ref_err:>14}")
 
 
 if __name__ == "__main__":
