@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from .gent import f_over_delta, f_prime
-from .layers import branch_force, force as layer_force, slot
+from .layers import branch_force, force as layer_force, force_fE, slot
 
 RHO_STEEL = 7850.0  # kg/m³, the spring
 RHO_VHB = 960.0  # kg/m³, VHB 4910 (3M's data sheet value; not measured here)
@@ -117,6 +117,9 @@ def _rhs(t, y, out, p, betas, taus, kind, tk, vk, vpp, freq):
     V = _volts(t, kind, tk, vk, vpp, freq)
     q = (V / p[7]) ** 2 * p[4] * p[4] * p[8]
     K = betas.size
+    if p[11] > 0.0 and p[12] > 0.0 and K > 0:
+        _rhs_layers(y, out, q, p, betas, taus)
+        return
     if p[11] > 0.0:
         nx = y.size - 2
         d = y[0]
@@ -139,6 +142,33 @@ def _rhs(t, y, out, p, betas, taus, kind, tk, vk, vpp, freq):
             lam, _, _ = slot(i % L, d, p[0], int(p[13]), p[14], p[15])
         le = lam / y[off + i]
         out[off + i] = y[off + i] * (le * le - 1.0 / (le * le)) / (4.0 * taus[i // L])
+
+
+@njit(cache=True, error_model="numpy")
+def _rhs_layers(y, out, q, p, betas, taus):
+    """_rhs with inertia, per layer: the branches' force on δ and their flow in one pass over the slots,
+    with λ⁴ − ξ⁴ = (λ − ξ)(λ + ξ)(λ² + ξ²) shared (two divisions a slot and branch instead of eight):
+    w λ' β (λe − λe⁻³)/ξ = w λ' β (λ⁴ − ξ⁴)/(λ³ξ²) and ξ(λe² − λe⁻²)/(4τ) = (λ⁴ − ξ⁴)/(4τ λ²ξ)."""
+    l1, ak, aB, l2, Jm = p[0], p[2], p[3], p[4], p[5]
+    N, c, kappa = int(p[13]), p[14], p[15]
+    d = y[0]
+    f, E = force_fE(d, l1, N, c, kappa, ak, aB, l2, Jm)
+    K = betas.size
+    L = (y.size - 2) // K
+    Fb = 0.0
+    for j in range(L):
+        lam, w, dl = slot(j, d, l1, N, c, kappa)
+        ia = 1.0 / lam
+        ia2 = ia * ia
+        for k in range(K):
+            i = 2 + k * L + j
+            b = y[i]
+            ib = 1.0 / b
+            m = (lam - b) * (lam + b) * (lam * lam + b * b)
+            Fb += w * dl * betas[k] * m * ia2 * ia * ib * ib
+            out[i] = 0.25 * m * ia2 * ib / taus[k]
+    out[0] = y[1]
+    out[1] = -p[10] * (f - q / p[8] * E + Fb)
 
 
 # Dormand–Prince 5(4) tableau

@@ -50,47 +50,36 @@ def _gg_prime(lam, l2, Jm):
 
 @njit(cache=True, error_model="numpy")
 def force(d, l1, N, c, kappa, ak, aB, l2, Jm):
-    """(f(δ), E(δ), df/dδ, dE/dδ): f with its rest value, 0, subtracted term by term."""
-    f = (0.5 * ak + aB) * d
-    df = 0.5 * ak + aB
-    E = 0.0
-    dE = 0.0
-    if Jm >= 1e299:  # neo-Hookean: G = Jm/(Jm − J) is 1 to the last bit, so its terms are left out
-        il2 = 1.0 / (l2 * l2)
-        l13 = l1 * l1 * l1
-        for n in range(N + 2):
-            w = 1.0 + n * c
-            s = kappa * n * 0.5 * c
-            a1 = 1.0 + s
-            la = l1 + a1 * d  # the active half's layer n; lb the concave half's
-            lb = l1 - s * d
-            # (1+s) [g(λn) − g1] − s [g(λ'n) − g1], each difference d·(its divided difference of g)
-            ga = 1.0 + il2 * (la * la + la * l1 + l1 * l1) / (la * la * la * l13)
-            gb = 1.0 + il2 * (lb * lb + lb * l1 + l1 * l1) / (lb * lb * lb * l13)
-            f += w * d * (a1 * a1 * ga + s * s * gb)
-            df += w * (a1 * a1 * (1.0 + 3.0 * il2 / (la * la * la * la))
-                       + (s * s * (1.0 + 3.0 * il2 / (lb * lb * lb * lb)) if s > 0 else 0.0))
-            if 1 <= n <= N:
-                E += w * a1 * la
-                dE += w * a1 * a1
-        return f, E, df, dE
-    G1 = _G(l1, l2, Jm)
-    for n in range(N + 2):
-        w = 1.0 + n * c
-        s = kappa * n * 0.5 * c
-        la = l1 + (1.0 + s) * d
-        # (1+s) Gg(λn) − s Gg(λ'n) − Gg(λ1i) = (1+s)[Gg(λn) − Gg1] − s[Gg(λ'n) − Gg1]
-        f += w * ((1.0 + s) * _gg_diff((1.0 + s) * d, l1, l2, Jm, G1) - s * _gg_diff(-s * d, l1, l2, Jm, G1))
-        df += w * ((1.0 + s) ** 2 * _gg_prime(la, l2, Jm) + (s * s * _gg_prime(l1 - s * d, l2, Jm) if s > 0 else 0.0))
-        if 1 <= n <= N:
-            E += w * (1.0 + s) * la
-            dE += w * (1.0 + s) ** 2
-    return f, E, df, dE
+    """(f(δ), E(δ), df/dδ, dE/dδ): f with its rest value, 0, subtracted term by term; the direct sum
+    over the N + 2 layers."""
+    return _direct(d, l1, N, c, kappa, ak, aB, l2, Jm, True)
+
+
+@njit(cache=True, error_model="numpy")
+def force_fE(d, l1, N, c, kappa, ak, aB, l2, Jm):
+    """(f(δ), E(δ)) without the derivatives: what the dynamics' right-hand side needs."""
+    f, E, _, _ = _direct(d, l1, N, c, kappa, ak, aB, l2, Jm, False)
+    return f, E
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _term(n, d, l1, c, kappa, l2, Jm, G1):
-    """Layer n's share of (f, df/dδ), for any real n (a rule's node): the summand of force()."""
+def _direct(d, l1, N, c, kappa, ak, aB, l2, Jm, deriv):
+    G1 = _G(l1, l2, Jm) if Jm < 1e299 else 1.0
+    f = (0.5 * ak + aB) * d
+    df = 0.5 * ak + aB
+    for n in range(N + 2):
+        t, dt = _term(float(n), d, l1, c, kappa, l2, Jm, G1, deriv)
+        f += t
+        df += dt
+    P1, P2 = load_sums(N, c, kappa)
+    return f, l1 * P1 + d * P2, df, P2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _term(n, d, l1, c, kappa, l2, Jm, G1, deriv):
+    """Layer n's share of (f, df/dδ) (df 0 unless ``deriv``), for any real n (a rule's node): the summand
+    of force(). (1+s)[Gg(λn) − Gg1] − s[Gg(λ'n) − Gg1], each difference δ times its divided difference
+    (the identities of analysis.gent): no cancellation as δ → 0."""
     w = 1.0 + n * c
     s = kappa * n * 0.5 * c
     a1 = 1.0 + s
@@ -105,10 +94,14 @@ def _term(n, d, l1, c, kappa, l2, Jm, G1):
         gb = 1.0 + k3 * ib * (1.0 + l1 * ib * (1.0 + l1 * ib))
         ia2 = ia * ia
         ib2 = ib * ib
-        return (w * d * (a1 * a1 * ga + s * s * gb),
-                w * (a1 * a1 * (1.0 + 3.0 * il2 * ia2 * ia2) + s * s * (1.0 + 3.0 * il2 * ib2 * ib2)))
-    return (w * (a1 * _gg_diff(a1 * d, l1, l2, Jm, G1) - s * _gg_diff(-s * d, l1, l2, Jm, G1)),
-            w * (a1 * a1 * _gg_prime(la, l2, Jm) + (s * s * _gg_prime(lb, l2, Jm) if s > 0 else 0.0)))
+        F = w * d * (a1 * a1 * ga + s * s * gb)
+        if not deriv:
+            return F, 0.0
+        return F, w * (a1 * a1 * (1.0 + 3.0 * il2 * ia2 * ia2) + s * s * (1.0 + 3.0 * il2 * ib2 * ib2))
+    F = w * (a1 * _gg_diff(a1 * d, l1, l2, Jm, G1) - s * _gg_diff(-s * d, l1, l2, Jm, G1))
+    if not deriv:
+        return F, 0.0
+    return F, w * (a1 * a1 * _gg_prime(la, l2, Jm) + (s * s * _gg_prime(lb, l2, Jm) if s > 0 else 0.0))
 
 
 @njit(cache=True, error_model="numpy")
@@ -136,7 +129,7 @@ def force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo):
     f = (0.5 * ak + aB) * d
     df = 0.5 * ak + aB
     for j in range(SIZES[k]):
-        t, dt = _term(X[k, j], d, l1, c, kappa, l2, Jm, G1)
+        t, dt = _term(X[k, j], d, l1, c, kappa, l2, Jm, G1, True)
         f += W[k, j] * t
         df += W[k, j] * dt
     return f, l1 * geo[2] + d * geo[3], df, geo[3]
