@@ -17,8 +17,9 @@ modulus μ is recovered; at t ≪ τ the branch is frozen (ξ = λ1i) and, witho
 the equilibrium of f + h(λ, λ1i) = qλ: the instantaneous response. ``inertia = 0`` integrates that
 massless limit (λ from the force balance at each instant, only ξ evolves).
 
-Integration: Dormand–Prince 5(4) with an embedded error estimate and step control, compiled; the
-film's breakdown field is checked at every accepted step (the run stops there: the time to failure).
+Integration: DOP853 (Dormand–Prince 8(5,3), analysis.dop853) with its error estimate, step control and
+7th-order dense output, compiled; the film's breakdown field is checked at every accepted step (the
+run stops there: the time to failure).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .dop853 import C, dense, dense_coefficients, error_norm, stage
 from .gent import f_over_delta, f_prime
 from .layers import branch_force, force as layer_force, force_fE, slot
 
@@ -171,29 +173,18 @@ def _rhs_layers(y, out, q, p, betas, taus):
     out[1] = -p[10] * (f - q / p[8] * E + Fb)
 
 
-# Dormand–Prince 5(4) tableau
-_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
-_A = np.array([
-    [0, 0, 0, 0, 0, 0],
-    [1 / 5, 0, 0, 0, 0, 0],
-    [3 / 40, 9 / 40, 0, 0, 0, 0],
-    [44 / 45, -56 / 15, 32 / 9, 0, 0, 0],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0, 0],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0],
-    [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84]])
-_B = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0])
-_E = np.array([71 / 57600, 0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])  # B − B*
-
-
 @njit(cache=True, error_model="numpy")
 def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y, h0):
-    """Integrate from t = 0 and fill out_y at t_out (sorted); stop at electrical breakdown.
+    """Integrate from t = 0 by DOP853 (analysis.dop853) and fill out_y at t_out (sorted) from its 7th-order
+    dense output; stop at electrical breakdown, checked at every accepted step.
 
     Returns (time of failure or NaN, steps accepted, steps rejected)."""
     n = y0.size
     y = y0.copy()
-    k = np.empty((7, n))
+    K = np.empty((16, n))
     yt = np.empty(n)
+    yn = np.empty(n)
+    F = np.empty((7, n))
     t, h = 0.0, h0
     j = 0
     acc = rej = 0
@@ -201,48 +192,40 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
     while j < t_out.size and t_out[j] <= 0.0:
         out_y[j] = y
         j += 1
-    K = n - 1  # the massless δ's place in y (the ξ come first)
-    di = 0 if p[11] > 0.0 else K  # where δ sits in y
-    _rhs(t, y, k[0], p, betas, taus, kind, tk, vk, vpp, freq)
+    Kd = n - 1  # the massless δ's place in y (the ξ come first): carried, its rates 0, solved in _rhs
+    di = 0 if p[11] > 0.0 else Kd  # where δ sits in y
+    n_err = n if p[11] > 0.0 else Kd
+    _rhs(t, y, K[0], p, betas, taus, kind, tk, vk, vpp, freq)
+    rejected = False
     while t < t_end:
         if t + h > t_end:
             h = t_end - t
-        for s in range(1, 7):
-            for i in range(n):
-                acc_i = y[i]
-                for m in range(s):
-                    acc_i += h * _A[s, m] * k[m, i]
-                yt[i] = acc_i
-            if p[11] <= 0.0:
-                yt[K] = y[K]  # the massless δ: a Newton guess, not a state
-            _rhs(t + _C[s] * h, yt, k[s], p, betas, taus, kind, tk, vk, vpp, freq)
-        err = 0.0
-        for i in range(n if p[11] > 0.0 else K):
-            e = 0.0
-            for m in range(7):
-                e += h * _E[m] * k[m, i]
-            sc = atol[i] + rtol * max(abs(y[i]), abs(yt[i]))
-            err = max(err, abs(e) / sc)
+        for s in range(1, 12):
+            stage(K, s, y, yt, h, n)
+            _rhs(t + C[s] * h, yt, K[s], p, betas, taus, kind, tk, vk, vpp, freq)
+        stage(K, 12, y, yn, h, n)  # row 12 of A is B: the 8th-order solution
+        _rhs(t + h, yn, K[12], p, betas, taus, kind, tk, vk, vpp, freq)
+        err = error_norm(K, h, y, yn, atol, rtol, n_err)
         if err <= 1.0:
             t_new = t + h
-            # dense output by cubic Hermite between t and t_new for requested times
+            if j < t_out.size and t_out[j] <= t_new:  # the interpolant's three extra stages, when asked
+                for s in range(13, 16):
+                    stage(K, s, y, yt, h, n)
+                    if p[11] <= 0.0:
+                        yt[Kd] = yn[Kd]  # the massless δ: a Newton guess, not a state
+                    _rhs(t + C[s] * h, yt, K[s], p, betas, taus, kind, tk, vk, vpp, freq)
+                dense_coefficients(K, F, y, yn, h, n)
             while j < t_out.size and t_out[j] <= t_new:
-                th = (t_out[j] - t) / h
-                h00 = 2 * th ** 3 - 3 * th ** 2 + 1
-                h10 = th ** 3 - 2 * th ** 2 + th
-                h01 = -2 * th ** 3 + 3 * th ** 2
-                h11 = th ** 3 - th ** 2
-                for i in range(n):
-                    out_y[j, i] = h00 * y[i] + h10 * h * k[0, i] + h01 * yt[i] + h11 * h * k[6, i]
+                dense(F, y, (t_out[j] - t) / h, out_y[j], n)
                 if p[11] <= 0.0:
                     V = _volts(t_out[j], kind, tk, vk, vpp, freq)
                     q = (V / p[7]) ** 2 * p[4] * p[4] * p[8]
-                    out_y[j, K] = _massless_delta(out_y[j, 0:K], q, p, betas, yt[K])
+                    out_y[j, Kd] = _massless_delta(out_y[j, 0:Kd], q, p, betas, yn[Kd])
                 j += 1
             t = t_new
             for i in range(n):
-                y[i] = yt[i]
-                k[0, i] = k[6, i]
+                y[i] = yn[i]
+                K[0, i] = K[12, i]
             acc += 1
             # breakdown: the true field Φ λ λ2p / d0 reaches Ec  ⇔  Φ̃ λ λ2p ≥ Ẽc
             d = y[di]
@@ -252,10 +235,13 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
                     for i in range(n):
                         out_y[jj, i] = math.nan
                 return t, acc, rej
+            fac = 10.0 if err == 0.0 else min(10.0, 0.9 * err ** -0.125)
+            h *= min(1.0, fac) if rejected else fac
+            rejected = False
         else:
             rej += 1
-        fac = 0.9 * (1.0 / max(err, 1e-10)) ** 0.2
-        h *= min(5.0, max(0.2, fac))
+            h *= max(0.2, 0.9 * err ** -0.125)
+            rejected = True
         if h < 1e-14:
             break
     return math.nan, acc, rej
@@ -390,7 +376,7 @@ def frequency_response(a, v: Viscoelastic, freqs, vpp: float, cycles: int = 12, 
 
 class Stepper:
     """The massless viscoelastic film stepped forward in time: the simulated world's actuator when
-    its truth is viscoelastic. Each step integrates the same equations as ``simulate`` (DP5 with
+    its truth is viscoelastic. Each step integrates the same equations as ``simulate`` (DOP853 with
     step control, rtol 1e-10) under a drive linear across the step; breakdown is the caller's."""
 
     def __init__(self, a, v: Viscoelastic, material: str = "neo-hookean", layers: str = "uniform"):
