@@ -173,6 +173,15 @@ def _rhs_layers(y, out, q, p, betas, taus):
     out[1] = -p[10] * (f - q / p[8] * E + Fb)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _kink(tk, vk, i):
+    """Whether the piecewise-linear drive's slope changes at knot i (collinear knots are not kinks)."""
+    n = tk.size
+    s0 = 0.0 if i == 0 else (vk[i] - vk[i - 1]) / (tk[i] - tk[i - 1])
+    s1 = 0.0 if i == n - 1 else (vk[i + 1] - vk[i]) / (tk[i + 1] - tk[i])
+    return abs(s1 - s0) > 1e-9 * max(abs(s0), abs(s1))
+
+
 @njit(cache=True, error_model="numpy")
 def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y, h0):
     """Integrate from t = 0 by DOP853 (analysis.dop853) and fill out_y at t_out (sorted) from its 7th-order
@@ -197,9 +206,15 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
     n_err = n if p[11] > 0.0 else Kd
     _rhs(t, y, K[0], p, betas, taus, kind, tk, vk, vpp, freq)
     rejected = False
+    kn = 0  # the table drive's next kink: no step crosses one (a kink would stall an 8th-order step)
     while t < t_end:
         if t + h > t_end:
             h = t_end - t
+        if kind == 0:
+            while kn < tk.size and (tk[kn] <= t or not _kink(tk, vk, kn)):
+                kn += 1
+            if kn < tk.size and t + h > tk[kn]:
+                h = tk[kn] - t
         for s in range(1, 12):
             stage(K, s, y, yt, h, n)
             _rhs(t + C[s] * h, yt, K[s], p, betas, taus, kind, tk, vk, vpp, freq)

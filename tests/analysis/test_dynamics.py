@@ -123,3 +123,21 @@ def test_bad_dynamics_input_is_a_clear_error():
         simulate(CRAWLER, Viscoelastic(relaxation_time=(0.0, 1.0)), [0.0, 1.0], ("sine", 1e3, 1.0))
     with pytest.raises(InputError, match="increasing"):
         simulate(CRAWLER, Viscoelastic(), [1.0, 0.5], ("sine", 1e3, 1.0))
+
+
+def test_a_table_drive_is_stepped_kink_to_kink():
+    """Steps stop at the drive's kinks, not at collinear knots: a ramp-and-hold table gives what two
+    separate integrations across its two pieces give (the Stepper, restarted at the kink), and an
+    extra knot on the ramp's line changes nothing."""
+    from analysis.dynamics import Stepper, angles_at
+
+    v = Viscoelastic(inertia=0.0)
+    tk, vk = [0.0, 0.2, 0.5], [0.0, 4000.0, 4000.0]
+    times = np.array([0.1, 0.2, 0.35, 0.5])
+    th, _ = angles_at(CRAWLER, v, times, tk, vk, rtol=1e-11)
+    th3, _ = angles_at(CRAWLER, v, times, [0.0, 0.07, 0.2, 0.5], [0.0, 1400.0, 4000.0, 4000.0], rtol=1e-11)
+    assert np.max(np.abs(th3 - th)) < 1e-12
+    s = Stepper(CRAWLER, v)
+    pieces = [s.advance(0.1, 0.0, 2000.0), s.advance(0.1, 2000.0, 4000.0), s.advance(0.15, 4000.0, 4000.0),
+              s.advance(0.15, 4000.0, 4000.0)]
+    assert np.max(np.abs(np.array(pieces) - th)) < 1e-9  # the Stepper's own rtol is 1e-10
