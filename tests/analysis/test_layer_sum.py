@@ -13,7 +13,7 @@ from analysis import layers as pl
 from analysis.curve import _margins, analyse, gent_limit
 from analysis.layer_sum import SIZES, gram_rules, rule_index
 from analysis.roots import converged
-from tests.support.model_cases import CASES, CONSISTENT
+from tests.support.model_cases import CONSISTENT
 
 
 @pytest.mark.parametrize("M", [10, 101, 501])

@@ -66,13 +66,32 @@ def test_numba_gets_a_writable_cache_when_nothing_else_is(tmp_path):
 
     ok = tmp_path / "ok"
     env: dict = {}
-    assert ensure(ok, env) is None and "NUMBA_CACHE_DIR" not in env  # the package folder works: numba's choice
+    chosen = ensure(ok, env)  # the package folder works: this version's folder in its __pycache__
+    assert Path(chosen).parent == ok / "__pycache__" and env["NUMBA_CACHE_DIR"] == chosen
     env = {"NUMBA_CACHE_DIR": "/dev/null/not-a-folder"}  # a given folder that cannot be made
     chosen = ensure(tmp_path / "ro", env, probe=lambda p: "ro" not in p.parts and writable(p))
     assert chosen and env["NUMBA_CACHE_DIR"] == chosen and writable(Path(chosen))
     env = {}
     chosen = ensure(tmp_path / "ro", env, probe=lambda p: "ro" not in p.parts and writable(p))  # read-only install
     assert chosen and env["NUMBA_CACHE_DIR"] == chosen
+
+
+def test_an_edit_to_any_module_gives_the_kernels_a_new_cache(tmp_path):
+    """numba checks a cached kernel against its own file only: one that inlines another module's kernel
+    would keep the old code after that module changed. The cache folder is named after all the sources,
+    and the old version's folder goes."""
+    from analysis.numba_cache import PREFIX, ensure
+
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "b.py").write_text("y = 2\n")
+    first = Path(ensure(pkg, {}))
+    (first / "kernel.nbi").write_text("cached")
+    assert Path(ensure(pkg, {})) == first and (first / "kernel.nbi").exists()  # unchanged: the same cache
+    (pkg / "b.py").write_text("y = 3\n")  # only the other module changes
+    second = Path(ensure(pkg, {}))
+    assert second != first and second.name.startswith(PREFIX) and not first.exists()
 
 
 def test_lab_model_runs_with_an_unusable_numba_cache_dir(tmp_path):
