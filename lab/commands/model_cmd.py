@@ -268,8 +268,10 @@ def format_table(r: Analysis, label: str) -> str:
     names = {"EMI": "electromechanical instability", "EB": "electrical breakdown",
              "LT1": "loss of tension, longitudinal", "LT2": "loss of tension, circumferential",
              "STRETCH": "stretch limit"}
+    # per layer, the curve can end before the stretch limit: where the concave half would be crushed
+    end = "the stretch limit" if r.modes["STRETCH"] is not None else "the curve's end (the concave half crushed)"
     for m, s in r.modes.items():
-        where = "not reached before the stretch limit" if s is None else f"{kv(s.voltage):>10}  λ = {s.lam:.6g}"
+        where = f"not reached before {end}" if s is None else f"{kv(s.voltage):>10}  λ = {s.lam:.6g}"
         out.append(f"  {m:8s}{names[m]:34s}{where}")
     out.append(f"{'voltage':>12}  {'λ1b':>10}  {'angle':>10}")
     for v, l, t in zip(r.voltages, r.lam, r.angle):

@@ -165,3 +165,16 @@ def test_bad_branch_and_scene_options_are_exit_2_before_anything_runs():
                         ((bench, "--protocol", "bending_ramp_2_6kV", "--modulus-ratios", "1,-1"), "ratio >= 0")):
         p = lab("model", *args)
         assert p.returncode == 2 and words in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
+
+
+def test_a_per_layer_curve_that_ends_where_the_concave_half_is_crushed(tmp_path):
+    """500 layers: the curve ends before the stretch limit; the table says so, the JSON has STRETCH null."""
+    f = tmp_path / "act.toml"
+    f.write_text(CASES["consistent"].with_(active_layers=500).to_toml())
+    p = lab("model", str(f), "--layers", "per-layer")
+    assert p.returncode == 0, p.stderr
+    assert "STRETCH stretch limit" in p.stdout and "not reached before the curve's end (the concave half crushed)" in p.stdout
+    doc = json.loads(lab("model", str(f), "--layers", "per-layer", "--json").stdout)
+    assert doc["modes"]["STRETCH"] is None and doc["failure"]["mode"] == "LT1" and doc["breakdown"]["mode"] == "EB"
+    uniform = lab("model", str(f), "--json")  # the paper's uniform layers reach the stretch limit
+    assert json.loads(uniform.stdout)["modes"]["STRETCH"] is not None
