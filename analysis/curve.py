@@ -44,6 +44,7 @@ class Analysis:
     lam: np.ndarray  # NaN at or beyond the failure voltage
     angle: np.ndarray
     warnings: list[str] = field(default_factory=list)
+    end: ModeState | None = None  # where the curve ends if no mode ends it (tier 3: the concave half crushed)
 
     def to_json_dict(self) -> dict:
         def num(x: float) -> float | None:
@@ -196,7 +197,7 @@ def curve_past_failure(a: Actuator, material: str = "neo-hookean", layers: str =
 
 def _curve_end(res: Analysis) -> ModeState | None:
     """Where the intact film's curve ends (the first of CURVE_ENDS), or None if the failure ends it."""
-    ends = [res.modes[m] for m in CURVE_ENDS if res.modes[m] is not None]
+    ends = [res.modes[m] for m in CURVE_ENDS if res.modes[m] is not None] + ([res.end] if res.end else [])
     end = min(ends, key=lambda m: m.lam) if ends else None
     if res.failure_mode in CURVE_ENDS or end is None or end.lam <= res.failure.lam:
         return None
@@ -279,7 +280,7 @@ def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> 
         warnings = validity_warnings(a, l1, u, v)
     modes_d, delta = np.empty(len(MODES)), np.empty(V.size)
     X, W = gram_rules(a.active_layers + 1)
-    pl.solve(l1, u, v, a.active_layers, a.c, kappa, a.S1, a.alpha_k, a.alpha_B, l2, a.lambda_free,
+    d_end = pl.solve(l1, u, v, a.active_layers, a.c, kappa, a.S1, a.alpha_k, a.alpha_B, l2, a.lambda_free,
              a.stretch_limit, Jm, a.breakdown_field_tilde, a.voltage_scale, V, modes_d, delta, X, W)
 
     def state(dm: float) -> ModeState:
@@ -292,8 +293,9 @@ def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> 
     failure_mode = MODES[int(np.argmin(stack))]
     fail = modes[failure_mode]
     assert fail is not None
+    crushed = modes["STRETCH"] is None and d_end > 0  # the curve ends before the stretch limit
     return Analysis(a, l1, l1 * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes, V, l1 + delta,
-                    delta * a.angle_scale, warnings)
+                    delta * a.angle_scale, warnings, state(d_end) if crushed else None)
 
 
 def _margins(a: Actuator, l1: float, material: str, Jm: float) -> tuple[float, float]:

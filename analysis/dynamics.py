@@ -304,7 +304,7 @@ def _params(a, v: Viscoelastic, material: str, layers: str = "uniform") -> tuple
         I = v.inertia * (I_act + v.end_cap_mass * La * La / 4.0)
     M = I * a.angle_scale ** 2
     C = a.shear_modulus * a.L1 * a.L2 * a.film_thickness
-    dc = res.modes["STRETCH"].lam - res.lambda_1i
+    dc = (res.modes["STRETCH"] or res.end).lam - res.lambda_1i  # the stretch bound, or where the curve ends
     N = a.active_layers
     per_layer = layers == "per-layer"
     p = np.array([res.lambda_1i, a.S0, a.alpha_k, a.alpha_B, a.prestretch_circ, Jm,

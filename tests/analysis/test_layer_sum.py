@@ -113,3 +113,21 @@ def test_converged_at_adjacent_doubles():
     for x in (0.2, 1.0, 3.7, 1e-30):
         assert converged(x, np.nextafter(x, 2 * x))
         assert not converged(x, x * (1 + 1e-12))
+
+
+def test_past_failure_the_crushed_curve_goes_on_to_its_end():
+    """Where the curve ends at the crush (no STRETCH), the intact film's curve past loss of tension still
+    runs to it (fits compare readings past LT with it), and tier 4 per layer takes it as its bound."""
+    from analysis.curve import curve_past_failure, intact_angles
+    from analysis.dynamics import Viscoelastic, simulate
+
+    a = CONSISTENT.with_(active_layers=500)
+    r = analyse(a, (), layers="per-layer")
+    assert r.end is not None and r.end.lam > r.modes["EB"].lam > r.failure.lam
+    V, th = curve_past_failure(a, layers="per-layer", points=50)
+    assert th[-1] == pytest.approx(r.end.angle) and np.all(np.diff(th) > 0) and np.all(np.diff(V) > 0)
+    past = intact_angles(a, [r.modes["EB"].voltage], layers="per-layer")
+    assert past[0] == pytest.approx(r.modes["EB"].angle, rel=1e-9)  # on the curve past LT1, not held at it
+    tr = simulate(a, Viscoelastic(), np.linspace(0, 0.02, 5), ("sine", 3000.0, 20.0), layers="per-layer")
+    assert np.all(np.isfinite(tr.angle))
+    assert analyse(CONSISTENT, (), layers="per-layer").end is None  # 10 layers: the stretch limit ends it
