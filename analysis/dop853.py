@@ -1,9 +1,10 @@
 """Dormand–Prince 8(5,3) with its 7th-order dense output (Hairer's DOP853), compiled: tier 4's integrator.
 
-Against the 5(4) pair it replaced, on the richest model under the 0–6 kV, 20 Hz drive: 1520 right-hand
-sides for 5.8e-9 rad against the independent Radau integration instead of 6930 for 6.5e-9
-(`bench/tier_scenes.py` and the tests of analysis.dynamics measure it). The tableau is SciPy's
-(`scipy.integrate._ivp.dop853_coefficients`, the same numbers as Hairer's Fortran), read once here.
+Against the 5(4) pair it replaced, on the richest model under the 0–6 kV, 20 Hz drive at rtol 1e-10:
+377 steps a simulated second for 7.3e-10 rad against the independent Radau integration, instead of
+3,898 for 6.5e-9 (the tests of analysis.dynamics hold it to 1e-8; `bench/tier_scenes.py` times it).
+The tableau is SciPy's (`scipy.integrate._ivp.dop853_coefficients`, the same numbers as Hairer's
+Fortran), read once here.
 """
 
 from __future__ import annotations
