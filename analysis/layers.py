@@ -188,7 +188,7 @@ def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out, X, W, geo)
     m_hi = np.zeros(4)
     m_prev = np.zeros(4)
     left = 4
-    f, E, df, dE = force_q(0.0, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+    f, E, df, dE = force(0.0, l1, N, c, kappa, ak, aB, l2, Jm)  # once: the direct sum
     for k in range(4):
         out[k] = math.nan
         m_prev[k] = _criterion(k, 0.0, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo)
@@ -267,7 +267,7 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
     for k in range(5):
         if out_modes[k] == out_modes[k] and out_modes[k] < d_fail:
             d_fail = out_modes[k]
-    f, E, _, _ = force_q(d_fail, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+    f, E, _, _ = force(d_fail, l1, N, c, kappa, ak, aB, l2, Jm)  # once: the direct sum
     phi2_fail = f / (l2 * l2 * E) if d_fail > 0.0 else 0.0
     order = np.arange(volts.size)  # a ramp comes sorted: no sort to pay for
     for i in range(1, volts.size):
@@ -294,7 +294,7 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
             x = ((2.0 * t - 3.0) * t * t + 1.0) * d2 + ((t - 2.0) * t + 1.0) * t * h * slope2 \
                 + (3.0 - 2.0 * t) * t * t * d + (t - 1.0) * t * t * h * slope
         if d == 0.0:
-            _, E0, df0, _ = force_q(0.0, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+            _, E0, df0, _ = force(0.0, l1, N, c, kappa, ak, aB, l2, Jm)
             x = q * E0 / df0
         if not (lo <= x < hi):
             x = 0.5 * (lo + hi)
