@@ -24,28 +24,28 @@ import math
 import numpy as np
 from numba import njit
 
-from .gent import _G, _g
+from .gent import _G
 from .layer_sum import SIZES, rule_index
 from .roots import BISECTIONS, SCAN, converged, midpoint, scan_point
 
-@njit(cache=True, error_model="numpy")
-def _gg_diff(d, l1, l2, Jm, G1):
-    """G g(λ) − G g(λ1i) at λ = λ1i + d, without cancellation as d → 0 (the identities of analysis.gent);
-    G1 = G(λ1i), the same for every layer."""
-    lam = l1 + d
-    G = _G(lam, l2, Jm)
+@njit(cache=True, error_model="numpy", inline="always")
+def _gg(dd, l1, l2, Jm, G1, deriv):
+    """(G g(λ) − G g(λ1i), d(G g)/dλ) at λ = λ1i + dd, the first without cancellation as dd → 0 (the
+    identities of analysis.gent); G1 = G(λ1i). Two divisions (1/λ and G) where the terms written out
+    take eleven; the derivative only if ``deriv``."""
+    lam = l1 + dd
+    ia = 1.0 / lam
+    ia2 = ia * ia
     il2 = 1.0 / (l2 * l2)
-    dJ = (lam + l1) * (1.0 - il2 / (lam * lam * l1 * l1))
-    dg = 1.0 + il2 * (lam * lam + lam * l1 + l1 * l1) / (lam ** 3 * l1 ** 3)
-    return d * (G * G1 * dJ * _g(lam, l2) / Jm + G1 * dg)
-
-
-@njit(cache=True, error_model="numpy")
-def _gg_prime(lam, l2, Jm):
-    """d(G g)/dλ."""
-    G = _G(lam, l2, Jm)
-    dJ = 2.0 * lam - 2.0 / (lam ** 3 * l2 * l2)
-    return G * G / Jm * dJ * _g(lam, l2) + G * (1.0 + 3.0 / (l2 * l2 * lam ** 4))
+    il1 = 1.0 / l1
+    G = Jm / (Jm - (lam * lam + l2 * l2 + il2 * ia2 - 3.0))
+    g = lam - il2 * ia2 * ia
+    dJ = (lam + l1) * (1.0 - il2 * ia2 * il1 * il1)
+    dg = 1.0 + il2 * il1 * il1 * il1 * ia * (1.0 + l1 * ia * (1.0 + l1 * ia))
+    diff = dd * (G * G1 * dJ * g / Jm + G1 * dg)
+    if not deriv:
+        return diff, 0.0
+    return diff, G * G / Jm * (2.0 * lam - 2.0 * il2 * ia2 * ia) * g + G * (1.0 + 3.0 * il2 * ia2 * ia2)
 
 
 @njit(cache=True, error_model="numpy")
@@ -98,10 +98,9 @@ def _term(n, d, l1, c, kappa, l2, Jm, G1, deriv):
         if not deriv:
             return F, 0.0
         return F, w * (a1 * a1 * (1.0 + 3.0 * il2 * ia2 * ia2) + s * s * (1.0 + 3.0 * il2 * ib2 * ib2))
-    F = w * (a1 * _gg_diff(a1 * d, l1, l2, Jm, G1) - s * _gg_diff(-s * d, l1, l2, Jm, G1))
-    if not deriv:
-        return F, 0.0
-    return F, w * (a1 * a1 * _gg_prime(la, l2, Jm) + (s * s * _gg_prime(lb, l2, Jm) if s > 0 else 0.0))
+    Da, Pa = _gg(a1 * d, l1, l2, Jm, G1, deriv)
+    Db, Pb = _gg(-s * d, l1, l2, Jm, G1, deriv)
+    return w * (a1 * Da - s * Db), w * (a1 * a1 * Pa + s * s * Pb)
 
 
 @njit(cache=True, error_model="numpy")
