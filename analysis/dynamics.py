@@ -208,13 +208,14 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
     rejected = False
     kn = 0  # the table drive's next kink: no step crosses one (a kink would stall an 8th-order step)
     while t < t_end:
-        if t + h > t_end:
-            h = t_end - t
+        snap = math.nan  # the end or the kink a clipped step lands on: t is set to it exactly, not t + h
+        if t + h >= t_end:
+            h, snap = t_end - t, t_end
         if kind == 0:
             while kn < tk.size and (tk[kn] <= t or not _kink(tk, vk, kn)):
                 kn += 1
-            if kn < tk.size and t + h > tk[kn]:
-                h = tk[kn] - t
+            if kn < tk.size and t + h >= tk[kn]:
+                h, snap = tk[kn] - t, tk[kn]
         for s in range(1, 12):
             stage(K, s, y, yt, h, n)
             _rhs(t + C[s] * h, yt, K[s], p, betas, taus, kind, tk, vk, vpp, freq)
@@ -222,7 +223,7 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
         _rhs(t + h, yn, K[12], p, betas, taus, kind, tk, vk, vpp, freq)
         err = error_norm(K, h, y, yn, atol, rtol, n_err)
         if err <= 1.0:
-            t_new = t + h
+            t_new = snap if snap == snap else t + h
             if j < t_out.size and t_out[j] <= t_new:  # the interpolant's three extra stages, when asked
                 for s in range(13, 16):
                     stage(K, s, y, yt, h, n)
@@ -257,7 +258,10 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
             rej += 1
             h *= max(0.2, 0.9 * err ** -0.125)
             rejected = True
-        if h < 1e-14:
+        if h < 1e-14:  # the step control gave up: what is left is not computed, and says so
+            for jj in range(j, t_out.size):
+                for i in range(n):
+                    out_y[jj, i] = math.nan
             break
     return math.nan, acc, rej
 

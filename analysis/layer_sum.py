@@ -3,12 +3,13 @@
 Each layer's term of tier 3's force is an analytic function of its index n (its stretches are linear
 in n), so the sum over n is a discrete integral that an m-point Gauss rule of the counting measure
 (the nodes and weights of the discrete Chebyshev, or Gram, polynomials, by Golub-Welsch) computes
-exactly for polynomials of degree 2m − 1 and, for an analytic term, with an error of about R^(-2m):
-R = x + √(x² − 1), x the distance of the term's nearest singularity from the middle of the layers in
-half-widths (Bernstein's ellipse), times the growth of the term's cubic weight on that ellipse. The singularities are where a layer's stretch would reach 0, or
-for a Gent film its lock-up in tension or in compression. `rule_index` picks the fewest nodes for
-R^(4 − 2m) ≤ 1e-18, and the direct sum wherever that is not fewer evaluations than the N + 2 layers, or
-a singularity sits among them.
+exactly for polynomials of degree 2m − 1 and, for an analytic term, with an error of about
+R^(4 − 2m): R = x + √(x² − 1), x the distance of the term's nearest singularity from the middle of
+the layers in half-widths (Bernstein's ellipse), R³ for the growth of the term's cubic weight on that
+ellipse and one power more for margin. The singularities are where a layer's stretch would reach 0,
+or for a Gent film its lock-up in tension or in compression. `rule_index` picks the fewest nodes for
+R^(4 − 2m) ≤ 1e-18, and the direct sum wherever that is not fewer evaluations than the N + 2 layers,
+or a singularity sits among them.
 """
 
 from __future__ import annotations

@@ -8,7 +8,9 @@ old code after that other module changes (measured: after an update of analysis/
 layers.force_q still used the old rule). :func:`ensure` runs before any kernel is defined and
 points ``NUMBA_CACHE_DIR`` at a folder named after a hash of the package's sources, inside the
 package's ``__pycache__`` or a given ``NUMBA_CACHE_DIR``, else a private folder in the system's
-temporary directory; the folders of other versions beside it are removed.
+temporary directory. In the package's own ``__pycache__`` the folders of other versions are stale
+(this tree's sources changed) and are removed; a given or temporary folder may serve other checkouts
+at once, so there every version keeps its folder (~3 MB each).
 """
 
 from __future__ import annotations
@@ -45,7 +47,8 @@ def source_stamp(package_dir: Path) -> str:
 def ensure(package_dir: Path, env: dict | None = None, probe=writable) -> str:
     """Set NUMBA_CACHE_DIR in ``env`` (default os.environ) to this version's kernel folder, the first of
     (given NUMBA_CACHE_DIR or the package's __pycache__)/PREFIX<hash>, then the temporary directory's,
-    that can be written; returns it. Other versions' folders beside it are removed (best effort)."""
+    that can be written; returns it. In the package's own __pycache__, other versions' folders are
+    removed (best effort): no other tree uses them."""
     env = os.environ if env is None else env
     stamp = source_stamp(package_dir)
     given = env.get("NUMBA_CACHE_DIR")
@@ -55,7 +58,8 @@ def ensure(package_dir: Path, env: dict | None = None, probe=writable) -> str:
     for root in roots:
         folder = root / f"{PREFIX}{stamp}"
         if probe(folder):
-            _prune(root, folder)
+            if root == package_dir / "__pycache__":
+                _prune(root, folder)
             break
     else:
         folder = Path(tempfile.mkdtemp(prefix="numba-"))

@@ -141,3 +141,19 @@ def test_a_table_drive_is_stepped_kink_to_kink():
     pieces = [s.advance(0.1, 0.0, 2000.0), s.advance(0.1, 2000.0, 4000.0), s.advance(0.15, 4000.0, 4000.0),
               s.advance(0.15, 4000.0, 4000.0)]
     assert np.max(np.abs(np.array(pieces) - th)) < 1e-9  # the Stepper's own rtol is 1e-10
+
+
+def test_random_tables_are_integrated_to_their_end():
+    """A step clipped to a kink or to the end lands on it exactly (t is set to it, not to t + h, which
+    can fall an ulp short and leave a step too small to take): every reading of 40 random tables is
+    computed, and the last agrees with a run asked for that time alone."""
+    rng = np.random.default_rng(1)
+    v = Viscoelastic(inertia=0.0)
+    for _ in range(40):
+        tk = np.concatenate([[0.0], np.sort(rng.uniform(0, 3, 6)), [3.0]])
+        vk = np.concatenate([[0.0], rng.uniform(0, 4000, 7)])
+        t = np.linspace(0, 3.0, 31)
+        tr = simulate(CRAWLER, v, t, ("table", tk, vk), breakdown=False, rtol=1e-10)
+        assert np.all(np.isfinite(tr.angle)), (tk, vk)
+        alone = simulate(CRAWLER, v, np.array([0.0, 3.0]), ("table", tk, vk), breakdown=False, rtol=1e-10)
+        assert abs(alone.angle[-1] - tr.angle[-1]) < 1e-8

@@ -91,7 +91,12 @@ def test_an_edit_to_any_module_gives_the_kernels_a_new_cache(tmp_path):
     assert Path(ensure(pkg, {})) == first and (first / "kernel.nbi").exists()  # unchanged: the same cache
     (pkg / "b.py").write_text("y = 3\n")  # only the other module changes
     second = Path(ensure(pkg, {}))
-    assert second != first and second.name.startswith(PREFIX) and not first.exists()
+    assert second != first and second.name.startswith(PREFIX) and not first.exists()  # this tree's: stale
+    shared = tmp_path / "shared"  # a given NUMBA_CACHE_DIR may serve other checkouts: their folders stay
+    third = Path(ensure(pkg, {"NUMBA_CACHE_DIR": str(shared)}))
+    (pkg / "b.py").write_text("y = 4\n")
+    fourth = Path(ensure(pkg, {"NUMBA_CACHE_DIR": str(shared)}))
+    assert third.parent == fourth.parent == shared and third != fourth and third.exists()
 
 
 def test_lab_model_runs_with_an_unusable_numba_cache_dir(tmp_path):
