@@ -19,7 +19,10 @@ massless limit (λ from the force balance at each instant, only ξ evolves).
 
 Integration: DOP853 (Dormand–Prince 8(5,3), analysis.dop853) with its error estimate, step control and
 7th-order dense output, compiled; the film's breakdown field is checked at every accepted step (the
-run stops there: the time to failure).
+run stops there: the time to failure). When the inertial system turns out stiff (a branch relaxing so
+fast that DOP853's step is held by its stability: Hairer's test, h|λ| > 6.1 on 15 accepted steps in
+a row) the rest is integrated by Rodas5 (analysis.rodas). The equations themselves are compiled in
+analysis.visco_rhs.
 """
 
 from __future__ import annotations
@@ -31,8 +34,8 @@ import numpy as np
 from numba import njit
 
 from .dop853 import C, dense, dense_coefficients, error_norm, stage
-from .gent import f_over_delta, f_prime
-from .layers import branch_force, force as layer_force, force_fE, slot
+from .rodas import rosenbrock
+from .visco_rhs import _kink, _massless_delta, _rhs, _volts, volts_at
 
 RHO_STEEL = 7850.0  # kg/m³, the spring
 RHO_VHB = 960.0  # kg/m³, VHB 4910 (3M's data sheet value; not measured here)
@@ -55,139 +58,13 @@ class Viscoelastic:
     support: str = "clamped"  # or "feet": the crawler standing on both end caps (see masses)
 
 
-# ---- drive: piecewise-linear table, or 0 → Vpp sinusoid V = (Vpp/2)(1 − cos 2πft) ----
 @njit(cache=True, error_model="numpy")
-def _volts(t, kind, tk, vk, vpp, freq):
-    if kind == 1:
-        return 0.5 * vpp * (1.0 - math.cos(2.0 * math.pi * freq * t))
-    n = tk.size
-    if t <= tk[0]:
-        return vk[0]
-    if t >= tk[n - 1]:
-        return vk[n - 1]
-    j = np.searchsorted(tk, t) - 1
-    w = (t - tk[j]) / (tk[j + 1] - tk[j])
-    return vk[j] + w * (vk[j + 1] - vk[j])
-
-
-@njit(cache=True, error_model="numpy")
-def _force(d, xis, q, p, betas):
-    """f(λ) + Σ h_k(λ, ξ_k) − qλ (dimensionless) and its λ-derivative; per layer (p[12] = 1) the
-    layers' f and electrical load with one branch state per layer and half (analysis.layers)."""
-    l1, S0, ak, aB, l2, Jm = p[0], p[1], p[2], p[3], p[4], p[5]
-    if p[12] > 0.0:
-        N, c, kappa = int(p[13]), p[14], p[15]
-        f, E, df, dE = layer_force(d, l1, N, c, kappa, ak, aB, l2, Jm)
-        qe = q / p[8]  # q carries S1; the layers' load is Φ̃² λ2p² E(δ), E = S1 λ when κ = 0
-        Fb, dFb = branch_force(d, xis, betas, l1, N, c, kappa)
-        return f - qe * E + Fb, df - qe * dE + dFb
-    lam = l1 + d
-    F = d * f_over_delta(d, l1, S0, ak, aB, l2, Jm) - q * lam
-    dF = f_prime(lam, S0, ak, aB, l2, Jm) - q
-    for k in range(betas.size):
-        xi = xis[k]
-        le = lam / xi
-        F += S0 * betas[k] * (le - 1.0 / (le * le * le)) / xi
-        dF += S0 * betas[k] * (1.0 + 3.0 / (le * le * le * le)) / (xi * xi)
-    return F, dF
-
-
-@njit(cache=True, error_model="numpy")
-def _massless_delta(xis, q, p, betas, guess):
-    """λ − λ1i from the force balance at fixed ξ (bracketed Newton from ``guess``)."""
-    lo, hi = -0.5 * p[0], p[9]
-    x = min(max(guess, lo), hi)
-    for _ in range(100):
-        F, dF = _force(x, xis, q, p, betas)
-        if F < 0.0:
-            lo = x
-        else:
-            hi = x
-        xn = x - F / dF if dF > 0 else 0.5 * (lo + hi)
-        if not (lo <= xn <= hi):
-            xn = 0.5 * (lo + hi)
-        if abs(xn - x) <= 1e-15 * max(abs(xn), 1e-300) or hi - lo <= 1e-15 * max(abs(hi), 1e-300):
-            return xn
-        x = xn
-    return x
-
-
-@njit(cache=True, error_model="numpy")
-def _rhs(t, y, out, p, betas, taus, kind, tk, vk, vpp, freq):
-    """With inertia y = (δ, δ̇, ξ...); massless y = (ξ..., δ), δ carried (solved), not integrated. The ξ
-    are one per branch (uniform), or per branch and layer slot, branch-major (per layer)."""
-    V = _volts(t, kind, tk, vk, vpp, freq)
-    q = (V / p[7]) ** 2 * p[4] * p[4] * p[8]
-    K = betas.size
-    if p[11] > 0.0 and p[12] > 0.0 and K > 0:
-        _rhs_layers(y, out, q, p, betas, taus)
-        return
-    if p[11] > 0.0:
-        nx = y.size - 2
-        d = y[0]
-        xis = y[2:]
-        F, _ = _force(d, xis, q, p, betas)
-        out[0] = y[1]
-        out[1] = -p[10] * F  # C / M_λ
-        off = 2
-    else:
-        nx = y.size - 1
-        xis = y[0:nx]
-        d = _massless_delta(xis, q, p, betas, y[nx])
-        y[nx] = d
-        out[nx] = 0.0
-        off = 0
-    lam = p[0] + d
-    L = nx // K if K else 0
-    for i in range(nx):
-        if p[12] > 0.0:
-            lam, _, _ = slot(i % L, d, p[0], int(p[13]), p[14], p[15])
-        le = lam / y[off + i]
-        out[off + i] = y[off + i] * (le * le - 1.0 / (le * le)) / (4.0 * taus[i // L])
-
-
-@njit(cache=True, error_model="numpy")
-def _rhs_layers(y, out, q, p, betas, taus):
-    """_rhs with inertia, per layer: the branches' force on δ and their flow in one pass over the slots,
-    with λ⁴ − ξ⁴ = (λ − ξ)(λ + ξ)(λ² + ξ²) shared (two divisions a slot and branch instead of eight):
-    w λ' β (λe − λe⁻³)/ξ = w λ' β (λ⁴ − ξ⁴)/(λ³ξ²) and ξ(λe² − λe⁻²)/(4τ) = (λ⁴ − ξ⁴)/(4τ λ²ξ)."""
-    l1, ak, aB, l2, Jm = p[0], p[2], p[3], p[4], p[5]
-    N, c, kappa = int(p[13]), p[14], p[15]
-    d = y[0]
-    f, E = force_fE(d, l1, N, c, kappa, ak, aB, l2, Jm)
-    K = betas.size
-    L = (y.size - 2) // K
-    Fb = 0.0
-    for j in range(L):
-        lam, w, dl = slot(j, d, l1, N, c, kappa)
-        ia = 1.0 / lam
-        ia2 = ia * ia
-        for k in range(K):
-            i = 2 + k * L + j
-            b = y[i]
-            ib = 1.0 / b
-            m = (lam - b) * (lam + b) * (lam * lam + b * b)
-            Fb += w * dl * betas[k] * m * ia2 * ia * ib * ib
-            out[i] = 0.25 * m * ia2 * ib / taus[k]
-    out[0] = y[1]
-    out[1] = -p[10] * (f - q / p[8] * E + Fb)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _kink(tk, vk, i):
-    """Whether the piecewise-linear drive's slope changes at knot i (collinear knots are not kinks)."""
-    n = tk.size
-    s0 = 0.0 if i == 0 else (vk[i] - vk[i - 1]) / (tk[i] - tk[i - 1])
-    s1 = 0.0 if i == n - 1 else (vk[i + 1] - vk[i]) / (tk[i + 1] - tk[i])
-    return abs(s1 - s0) > 1e-9 * max(abs(s0), abs(s1))
-
-
-@njit(cache=True, error_model="numpy")
-def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y, h0):
+def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y, h0, stiff=True):
     """Integrate from t = 0 by DOP853 (analysis.dop853) and fill out_y at t_out (sorted) from its 7th-order
     dense output; stop at electrical breakdown, checked at every accepted step.
 
-    Returns (time of failure or NaN, steps accepted, steps rejected)."""
+    Returns (time of failure or NaN, steps accepted, steps rejected, of those accepted Rodas5's); with
+    ``stiff`` False the switch to Rodas5 is never made (tests compare the two)."""
     n = y0.size
     y = y0.copy()
     K = np.empty((16, n))
@@ -198,6 +75,7 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
     j = 0
     acc = rej = 0
     t_end = t_out[t_out.size - 1]
+    by_rodas = 0
     while j < t_out.size and t_out[j] <= 0.0:
         out_y[j] = y
         j += 1
@@ -206,6 +84,11 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
     n_err = n if p[11] > 0.0 else Kd
     _rhs(t, y, K[0], p, betas, taus, kind, tk, vk, vpp, freq)
     rejected = False
+    detect = stiff and p[11] > 0.0 and betas.size > 0  # the massless system stays with DOP853
+    rate = 1.0 / taus.min() if betas.size > 0 else 0.0  # the fastest branch relaxes at ≥ 1/τ (docs/model.md)
+    stiff_run = calm = 0  # accepted steps with h ≥ 2τ_min, and the steps below it since
+    ring_t = np.zeros(16)  # the last 16 accepted steps' ends and the steps tried by then: DOP853's recent pace
+    ring_n = np.zeros(16)
     kn = 0  # the table drive's next kink: no step crosses one (a kink would stall an 8th-order step)
     while t < t_end:
         snap = math.nan  # the end or the kink a clipped step lands on: t is set to it exactly, not t + h
@@ -224,6 +107,14 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
         err = error_norm(K, h, y, yn, atol, rtol, n_err)
         if err <= 1.0:
             t_new = snap if snap == snap else t + h
+            if detect:  # a step near DOP853's stability bound (h ≈ 6/|λ|): it may be the bound that holds it
+                if h * rate >= 2.0:
+                    stiff_run += 1
+                    calm = 0
+                else:
+                    calm += 1
+                    if calm >= 6:
+                        stiff_run = 0
             if j < t_out.size and t_out[j] <= t_new:  # the interpolant's three extra stages, when asked
                 for s in range(13, 16):
                     stage(K, s, y, yt, h, n)
@@ -250,7 +141,22 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
                 for jj in range(j, t_out.size):
                     for i in range(n):
                         out_y[jj, i] = math.nan
-                return t, acc, rej
+                return t, acc, rej, by_rodas
+            ring_t[acc % 16], ring_n[acc % 16] = t, acc + rej
+            if detect and stiff_run >= 30:  # try Rodas5: it keeps the rest if it advances faster per right-hand side
+                old = (acc + 1) % 16  # the oldest of the ring
+                mine = (t - ring_t[old]) / (12.0 * (acc + rej - ring_n[old]))
+                tf, a2, r2, t, j, h, back = rosenbrock(p, betas, taus, y, t, j, t_out, kind, tk, vk, vpp, freq, rtol,
+                                                       atol, ect, out_y, h, mine)
+                acc += a2
+                rej += r2
+                by_rodas += a2
+                if not back:
+                    return tf, acc, rej, by_rodas
+                detect = False  # DOP853 was the faster: it carries on from where Rodas5 stopped
+                _rhs(t, y, K[0], p, betas, taus, kind, tk, vk, vpp, freq)
+                rejected = False
+                continue
             fac = 10.0 if err == 0.0 else min(10.0, 0.9 * err ** -0.125)
             h *= min(1.0, fac) if rejected else fac
             rejected = False
@@ -263,7 +169,7 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
                 for i in range(n):
                     out_y[jj, i] = math.nan
             break
-    return math.nan, acc, rej
+    return math.nan, acc, rej, by_rodas
 
 
 @dataclass(frozen=True)
@@ -276,6 +182,7 @@ class Trajectory:
     failure_time: float  # s, NaN if the film survived
     steps: int
     rejected: int
+    stiff_steps: int = 0  # of the steps, those taken by Rodas5 once the system proved stiff
 
 
 def masses(a) -> tuple[float, float]:
@@ -324,11 +231,12 @@ def _slots(a, layers: str) -> int:
 
 
 def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: float = 1e-10,
-             breakdown: bool = True, layers: str = "uniform") -> Trajectory:
+             breakdown: bool = True, layers: str = "uniform", stiff: bool = True) -> Trajectory:
     """θ(t) at the times ``t`` (s, increasing from 0) for ``drive``: ("sine", Vpp, f) — 0 → Vpp at f —
     or ("table", times, volts) — piecewise linear. The actuator starts at rest at 0 V. ``breakdown``
     False: electrical breakdown does not end the run (only the stretch bound does). ``layers``
-    "per-layer": each layer's own stretch (tier 3) with its own branch states — the richest model."""
+    "per-layer": each layer's own stretch (tier 3) with its own branch states — the richest model.
+    ``stiff`` False: DOP853 throughout, never Rodas5 (for comparisons)."""
     from .errors import InputError
 
     t = np.ascontiguousarray(t, dtype=float)
@@ -361,12 +269,12 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
     out = np.empty((t.size, y0.size))
     period = 1.0 / freq if kind == 1 and freq > 0 else max(float(t[-1]), 1e-6)
     h0 = min(1e-4 * period, 1e-3 * float(taus.min()) if K else 1.0, 1e-5)
-    tf, acc, rej = integrate(p, betas, taus, y0, t, kind, tk, vk, vpp, freq, rtol, atol,
-                             a.breakdown_field_tilde if breakdown else math.inf, out, h0)
+    tf, acc, rej, by_rodas = integrate(p, betas, taus, y0, t, kind, tk, vk, vpp, freq, rtol, atol,
+                                       a.breakdown_field_tilde if breakdown else math.inf, out, h0, stiff)
     d = out[:, 0] if inertial else out[:, nx]
     xi = out[:, 2:] if inertial else out[:, :nx]
-    volts = np.array([_volts(x, kind, tk, vk, vpp, freq) for x in t])
-    return Trajectory(t, volts, d * a.angle_scale, l1 + d, xi, float(tf), int(acc), int(rej))
+    volts = volts_at(t, kind, tk, vk, vpp, freq)
+    return Trajectory(t, volts, d * a.angle_scale, l1 + d, xi, float(tf), int(acc), int(rej), int(by_rodas))
 
 
 def frequency_response(a, v: Viscoelastic, freqs, vpp: float, cycles: int = 12, material: str = "neo-hookean",

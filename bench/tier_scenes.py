@@ -7,8 +7,9 @@ continuous ramp, the gripper's holds (spot at 35 mm) — each tier's time for th
 and its largest angle error against the richest (analysis.tiers) — and the crawler at 10, 15,
 20 Hz: the stride from the equilibrium angle (no branches, no inertia) against tier 4 on its feet.
 And what the richest would be off by if composed additively from three cheaper tiers.
-Tier 4's hard cases: a fast branch τ from 1e-5 s to 1 s under the 20 Hz, 0-6 kV drive: time per
-simulated second and the error against the independent Radau integration of tests/analysis.
+Tier 4's speed for each material and layer choice, and its hard cases: a fast branch τ from 1e-5 s to 1 s under the 20 Hz, 0-6 kV drive: time per
+simulated second (best of 3), with DOP853 alone beside it (the stiff switch to Rodas5 off), and the
+error against the independent Radau integration of tests/analysis.
 """
 
 from __future__ import annotations
@@ -82,27 +83,63 @@ def crawler() -> None:
               f"{(t1 - t0) * 1e3:.0f} / {(t2 - t1) * 1e3:.0f} ms |")
 
 
+def tier4_speed() -> None:
+    """Tier 4 under the crawler's 0-6 kV, 20 Hz drive at rtol 1e-10 (the default branches): time per
+    simulated second, best of 3, and the error against each model's independent Radau integration."""
+    from tests.analysis.test_dynamics import CRAWLER, _reference
+    from tests.analysis.test_layer_dynamics import _reference as layers_reference
+
+    v = Viscoelastic()
+    print("\n| tier 4, 0-6 kV at 20 Hz | steps / simulated s | time / simulated s | vs real time | error vs Radau (0.3 s) |")
+    print("|---|---|---|---|---|")
+    for material, layers in (("neo-hookean", "uniform"), ("gent", "uniform"), ("neo-hookean", "per-layer"),
+                             ("gent", "per-layer")):
+        t = np.linspace(0, 1.0, 2001)
+        simulate(CRAWLER, v, t[:3], ("sine", 6000.0, 20.0), material, layers=layers)
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            tr = simulate(CRAWLER, v, t, ("sine", 6000.0, 20.0), material, layers=layers)
+            best = min(best, time.perf_counter() - t0)
+        err = ""
+        if material == "neo-hookean":  # the references are written for the neo-Hookean film
+            ts = np.linspace(0, 0.3, 301)
+            got = simulate(CRAWLER, v, ts, ("sine", 6000.0, 20.0), material, layers=layers)
+            ref = (_reference if layers == "uniform" else layers_reference)(CRAWLER, v, ts, 6000.0, 20.0)
+            err = f"{np.nanmax(np.abs(got.angle - ref)):.1e} rad"
+        print(f"| {material}, {layers} ({tr.xi.shape[1] + 2} states) | {tr.steps:,} | {best * 1e3:.2f} ms | "
+              f"{1 / best:,.0f}× | {err} |")
+
+
 def stiff() -> None:
     from tests.analysis.test_dynamics import CRAWLER, _reference
 
-    print("\n| fast branch τ | steps / simulated s | time / simulated s | vs real time | error vs Radau (0.3 s) |")
-    print("|---|---|---|---|---|")
-    for tau in (1e-5, 1e-4, 1e-3, 1e-2, 1.0):
+    print("\n| fast branch τ | steps / simulated s (Rodas5's) | time / simulated s | vs real time | DOP853 alone "
+          "| error vs Radau (0.3 s) |")
+    print("|---|---|---|---|---|---|")
+    for tau in (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2, 1.0):
         v = Viscoelastic(modulus_ratio=(1.0, 0.5), relaxation_time=(tau, 20.0))
         t = np.linspace(0, 1.0, 2001)
         simulate(CRAWLER, v, t[:3], ("sine", 6000.0, 20.0))
-        t0 = time.perf_counter()
-        tr = simulate(CRAWLER, v, t, ("sine", 6000.0, 20.0))
-        dt = time.perf_counter() - t0
+        best = {}
+        for stiff_ok in (True, False):
+            best[stiff_ok] = math.inf
+            for _ in range(3):
+                t0 = time.perf_counter()
+                tr = simulate(CRAWLER, v, t, ("sine", 6000.0, 20.0), stiff=stiff_ok)
+                best[stiff_ok] = min(best[stiff_ok], time.perf_counter() - t0)
+                if stiff_ok:
+                    auto = tr
         ts = np.linspace(0, 0.3, 301)
-        err = ""
-        if tau >= 1e-4:  # the reference's Radau at rtol 1e-12 is slow below
-            got = simulate(CRAWLER, v, ts, ("sine", 6000.0, 20.0))
-            err = f"{np.nanmax(np.abs(got.angle - _reference(CRAWLER, v, ts, 6000.0, 20.0))):.1e} rad"
-        print(f"| {tau:g} s | {tr.steps:,} | {dt * 1e3:.1f} ms | {1 / dt:,.0f}× | {err} |")
+        got = simulate(CRAWLER, v, ts, ("sine", 6000.0, 20.0))
+        err = np.nanmax(np.abs(got.angle - _reference(CRAWLER, v, ts, 6000.0, 20.0)))
+        dt, dt_e = best[True], best[False]
+        print(f"| {tau:g} s | {auto.steps:,} ({auto.stiff_steps:,}) | {dt * 1e3:.1f} ms | {1 / dt:,.0f}× | "
+              f"{dt_e * 1e3:.1f} ms ({1 / dt_e:,.0f}×) | {err:.1e} rad |")
 
 
 if __name__ == "__main__":
     scenes()
     crawler()
+    tier4_speed()
     stiff()
