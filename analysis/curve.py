@@ -226,15 +226,30 @@ def gent_limit(a: Actuator) -> float:
     return float(a.gent_limit) if a.gent_limit is not None else gent.DEFAULT_GENT_LIMIT
 
 
-def _analyse_gent(a: Actuator, V: np.ndarray) -> Analysis:
-    if not np.all(np.isfinite(V)):
-        raise InputError("voltages: every voltage must be finite")
-    Jm = gent_limit(a)
+def _gent_lock(a: Actuator, Jm: float) -> float:
+    """The Gent film's lock-up stretch, or a clear error if the prestretch alone reaches it."""
     l2 = a.prestretch_circ
     lock = gent.lock_stretch(l2, Jm)
     if not lock > l2 ** -0.5:
         raise InputError(f"actuator.gent_limit: Jm = {Jm:g} is below what the circumferential prestretch "
                          f"{l2:g} already uses (I1 - 3 >= Jm at every stretch)")
+    return lock
+
+
+def _lock_note(l1: float, dc: float, lock: float, Jm: float) -> list[str]:
+    """The warning that the film locks before the stretch limit (dc: the uniform film's stretch bound)."""
+    if l1 + dc >= lock * (1 - 1e-12):
+        return [f"Gent lock-up: the film locks at lambda = {lock:.6g} (I1 - 3 = Jm = {Jm:g}) before the "
+                "stretch limit"]
+    return []
+
+
+def _analyse_gent(a: Actuator, V: np.ndarray) -> Analysis:
+    if not np.all(np.isfinite(V)):
+        raise InputError("voltages: every voltage must be finite")
+    Jm = gent_limit(a)
+    l2 = a.prestretch_circ
+    _gent_lock(a, Jm)
     modes_d, delta = np.empty(len(MODES)), np.empty(V.size)
     vscale, scale = a.voltage_scale, a.angle_scale
     lam1i, u, v, dc, lock, _ = gent.solve(a.S0, a.S1, a.alpha_k, a.alpha_B, l2, a.lambda_free, a.stretch_limit,
@@ -250,10 +265,7 @@ def _analyse_gent(a: Actuator, V: np.ndarray) -> Analysis:
     failure_mode = MODES[int(np.argmin(stack))]
     fail = modes[failure_mode]
     assert fail is not None
-    warnings = validity_warnings(a, lam1i, u, v)
-    if lam1i + dc >= lock * (1 - 1e-12):
-        warnings.append(f"Gent lock-up: the film locks at lambda = {lock:.6g} (I1 - 3 = Jm = {Jm:g}) before the "
-                        "stretch limit")
+    warnings = validity_warnings(a, lam1i, u, v) + _lock_note(lam1i, dc, lock, Jm)
     return Analysis(a, lam1i, lam1i * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes,
                     V, lam1i + delta, delta * scale, warnings)
 
@@ -269,10 +281,10 @@ def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> 
     # the rest state is the uniform model's (no bending, no correction), its warnings too
     Jm = gent_limit(a) if material == "gent" else 1e300
     l2 = a.prestretch_circ
-    if material == "gent":
-        base = analyse(a, (), material)  # and Gent's lock-up note
-        l1, warnings = base.lambda_1i, list(base.warnings)
-        u, v = _margins(a, l1, material, Jm)
+    if material == "gent":  # the uniform Gent film's rest state, its warnings and lock-up note, without its curve
+        lock = _gent_lock(a, Jm)
+        l1, u, v = gent.initial_stretch(a.S0, a.alpha_k, l2, a.lambda_free, Jm)
+        warnings = validity_warnings(a, l1, u, v) + _lock_note(l1, min(a.stretch_limit - l1, v, lock - l1), lock, Jm)
     else:
         from .kernel import initial_stretch
 

@@ -156,21 +156,138 @@ def _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo):
     sM = kappa * (N + 1) * 0.5 * c
     worst = -(u - sM * d) if kind == 2 else -(s2 - sM * d * l2 * l2)
     # the active half: with the field each neo-Hookean margin is a λ² + b/λ² convex in λ², without it
-    # one falling in λ, so its worst layer is one of n = 0, 1, N, N + 1; a Gent film's, any
-    nh = Jm >= 1e299
-    ends = nh and N + 2 > 4
+    # one falling in λ, so its worst layer is one of n = 0, 1, N, N + 1; a Gent film's, see _gent_worst
+    if Jm < 1e299:
+        return max(worst, _gent_worst(kind, d, l1, u, N, c, kappa, l2, Jm, phi2, geo))
+    ends = N + 2 > 4
     for j in range(4 if ends else N + 2):
         n = (j if j < 2 else N + j - 2) if ends else j
-        s = kappa * n * 0.5 * c
-        la = l1 + d + s * d
-        G = 1.0 if nh else _G(la, l2, Jm)
-        field = phi2 * la * la * l2 * l2 if 1 <= n <= N else 0.0
-        if kind == 2:  # μG(λ² − λ⁻²λ2p⁻²) ≤ εE²
-            m_a = field - G * (u + (1.0 + s) * d) * (la + l0) * (la * la + l0 * l0) / (la * la)
-        else:  # μG(λ2p² − λ⁻²λ2p⁻²) ≤ εE², with λ²λ2p⁴ − 1 = (λλ2p² − 1)(λλ2p² + 1)
-            m_a = field - G * (s2 + (1.0 + s) * d * l2 * l2) * (la * l2 * l2 + 1.0) / (la * la * l2 * l2)
-        worst = max(worst, m_a)
+        worst = max(worst, _active(kind, n, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2))
     return worst
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _active(kind, n, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2):
+    """Layer n's loss-of-tension margin on the active half (kind 2 LT1, 3 LT2), the field's share with it
+    for 1 ≤ n ≤ N."""
+    s = kappa * n * 0.5 * c
+    la = l1 + d + s * d
+    G = 1.0 if Jm >= 1e299 else _G(la, l2, Jm)
+    field = phi2 * la * la * l2 * l2 if 1 <= n <= N else 0.0
+    if kind == 2:  # μG(λ² − λ⁻²λ2p⁻²) ≤ εE²
+        return field - G * (u + (1.0 + s) * d) * (la + l0) * (la * la + l0 * l0) / (la * la)
+    # μG(λ2p² − λ⁻²λ2p⁻²) ≤ εE², with λ²λ2p⁴ − 1 = (λλ2p² − 1)(λλ2p² + 1)
+    return field - G * (s2 + (1.0 + s) * d * l2 * l2) * (la * l2 * l2 + 1.0) / (la * la * l2 * l2)
+
+
+GENT_DIRECT = 16
+"""Up to this many field layers a Gent film's margins are taken layer by layer."""
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _gent_worst(kind, d, l1, u, N, c, kappa, l2, Jm, phi2, geo):
+    """The largest of the active half's margins for a Gent film, in O(log N) layers.
+
+    With x = λ² a field layer's margin is m(x) = Φ̃²λ2p² x − h(x), h = J(x² − λ2p⁻²)/Q (LT1) or
+    J(λ2p² x − λ2p⁻²)/Q (LT2), Q = −x² + (J + 3 − λ2p²) x − λ2p⁻² > 0 below lock-up: m″ = −h″ has the sign
+    of minus a cubic in x that depends on the film alone, whose roots solve() finds once (geo[6:9] LT1,
+    geo[9:12] LT2). Between them m is convex in x (its largest layer is an end of the stretch) or concave
+    (one peak: found by bisecting the layers' differences); the layers' x rise with n. The two layers
+    without field, n = 0 and N + 1, are taken as they are."""
+    l0, s2 = geo[4], geo[5]
+    worst = max(_active(kind, 0, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2),
+                _active(kind, N + 1, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2))
+    s = kappa * 0.5 * c
+    if N <= GENT_DIRECT or s * d <= 0.0:
+        for n in range(1, N + 1 if s * d > 0.0 else min(N, 1) + 1):
+            worst = max(worst, _active(kind, n, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2))
+        return worst
+    off = 6 if kind == 2 else 9
+    a = 1
+    for r in range(4):  # the pieces between the cubic's roots (NaN: none), then up to N
+        if r < 3 and not (geo[off + r] == geo[off + r]):
+            continue
+        if r < 3:
+            nr = ((math.sqrt(geo[off + r]) - l1) / d - 1.0) / s  # the layer index where x crosses the root
+            if nr < a:
+                continue
+            b = min(int(nr), N)
+        else:
+            b = N
+        if b < a:
+            continue
+        ma = _active(kind, a, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2)
+        mb = _active(kind, b, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2)
+        worst = max(worst, ma, mb)
+        lm = l1 + d + s * 0.5 * (a + b) * d
+        if b - a > 1 and _inflection_cubic(kind, lm * lm, l2, Jm) > 0.0:  # h convex: m concave, one peak
+            lo, hi = a, b
+            while lo < hi:
+                mid = (lo + hi) // 2
+                m0 = _active(kind, mid, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2)
+                m1 = _active(kind, mid + 1, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2)
+                worst = max(worst, m0, m1)
+                if m1 > m0:
+                    lo = mid + 1
+                else:
+                    hi = mid
+        a = b + 1
+        if a > N:
+            break
+    return worst
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _inflection_cubic(kind, x, l2, Jm):
+    """h″ Q³ / (2J) for the margin of _gent_worst (its sign is h″'s): with c1 = J + 3 − λ2p² and e = λ2p⁻²,
+    LT1 c1x³ − 6e x² + 3c1 e x + 2e² − c1² e, LT2 λ2p² x³ − 3e x² + 3e(c1 − λ2p²) x + e² − c1 e (c1 − λ2p²)."""
+    L = l2 * l2
+    e = 1.0 / L
+    c1 = Jm + 3.0 - L
+    if kind == 2:
+        return ((c1 * x - 6.0 * e) * x + 3.0 * c1 * e) * x + 2.0 * e * e - c1 * c1 * e
+    return ((L * x - 3.0 * e) * x + 3.0 * e * (c1 - L)) * x + e * e - c1 * e * (c1 - L)
+
+
+@njit(cache=True, error_model="numpy")
+def inflections(kind, l2, Jm, xa, xb, out):
+    """out[0:3]: the roots of _inflection_cubic in (xa, xb), ascending, NaN-padded: the cubic's turning
+    points split the interval into monotone pieces, and each piece with a sign change is bisected to an ulp."""
+    L = l2 * l2
+    e = 1.0 / L
+    c1 = Jm + 3.0 - L
+    c3, c2, cl = (c1, -6.0 * e, 3.0 * c1 * e) if kind == 2 else (L, -3.0 * e, 3.0 * e * (c1 - L))
+    # turning points: 3c3 x² + 2c2 x + cl = 0
+    pts = [xa]
+    disc = c2 * c2 - 3.0 * c3 * cl
+    if disc > 0.0 and c3 != 0.0:
+        r = math.sqrt(disc)
+        q = -(c2 + math.copysign(r, c2))
+        for x in (q / (3.0 * c3), cl / q if q != 0.0 else math.nan):
+            if xa < x < xb:
+                pts.append(x)
+    pts.append(xb)
+    pts.sort()
+    for k in range(3):
+        out[k] = math.nan
+    k = 0
+    for i in range(len(pts) - 1):
+        lo, hi = pts[i], pts[i + 1]
+        flo, fhi = _inflection_cubic(kind, lo, l2, Jm), _inflection_cubic(kind, hi, l2, Jm)
+        if flo == 0.0 or (flo < 0.0) == (fhi < 0.0):
+            continue
+        for _ in range(BISECTIONS):
+            if converged(lo, hi):
+                break
+            mid = 0.5 * (lo + hi)
+            fm = _inflection_cubic(kind, mid, l2, Jm)
+            if (fm < 0.0) == (flo < 0.0):
+                lo, flo = mid, fm
+            else:
+                hi = mid
+        if k < 3:
+            out[k] = hi
+            k += 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -239,6 +356,35 @@ def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out, X, W, geo)
 
 
 @njit(cache=True, error_model="numpy")
+def criteria_geo(l1, u, N, c, kappa, l2, Jm):
+    """The constants force_q and the criteria take: (lo, hi, P1, P2, λ0, s2, then for a Gent film the
+    inflections of its margins: LT1 ×3, LT2 ×3, NaN-padded). lo and hi are the film's singular stretches
+    (0 and inf, or Gent's lock-ups in compression and tension), P1, P2 load_sums(), λ0 = λ2p^-1/2 and
+    s2 = λ1i λ2p² − 1."""
+    lock, lo = math.inf, 0.0
+    if math.isfinite(Jm) and Jm < 1e299:
+        B = Jm + 3.0 - l2 * l2
+        root = math.sqrt(max(B * B - 4.0 / (l2 * l2), 0.0))
+        lock = math.sqrt(0.5 * (B + root))
+        lo = math.sqrt(2.0 / (l2 * l2 * (B + root)))  # the other root of I1 − 3 = Jm, without cancellation
+    P1, P2 = load_sums(N, c, kappa)
+    geo = np.full(12, math.nan)
+    geo[0], geo[1], geo[2], geo[3], geo[4] = lo, lock, P1, P2, l2 ** -0.5
+    geo[5] = math.expm1(1.5 * math.log1p(l2 - 1.0)) + u * l2 * l2  # λ1i λ2p² − 1, without cancellation
+    if lock < math.inf:  # the active half's stretches lie in [λ1i, lock)
+        inflections(2, l2, Jm, l1 * l1, lock * lock, geo[6:9])
+        inflections(3, l2, Jm, l1 * l1, lock * lock, geo[9:12])
+    return geo
+
+
+@njit(cache=True, error_model="numpy")
+def criterion(kind, d, l1, u, N, c, kappa, ak, aB, l2, Jm, Ect, X, W, geo):
+    """margin(), callable on its own (the tests hold the O(log N) Gent margin to every layer's)."""
+    f, E, df, dE = force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+    return _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo), f / (l2 * l2 * E)
+
+
+@njit(cache=True, error_model="numpy")
 def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts, out_modes, out_delta, X, W):
     """Failure analysis (EMI, EB, LT1, LT2, STRETCH) and δ at each |voltage|; returns δc. X, W:
     analysis.layer_sum.gram_rules(N + 1).
@@ -248,15 +394,8 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
     compression): past that no stretch is physical, and the concave half has long lost its tension
     and the film broken down (f → ∞ there). STRETCH is the first of these only."""
     sN1 = kappa * (N + 1) * 0.5 * c  # the outermost layer of the active half: λ_{N+1} = λ1i + (1 + s)δ
-    lock, lo = math.inf, 0.0
-    if math.isfinite(Jm) and Jm < 1e299:
-        B = Jm + 3.0 - l2 * l2
-        root = math.sqrt(max(B * B - 4.0 / (l2 * l2), 0.0))
-        lock = math.sqrt(0.5 * (B + root))
-        lo = math.sqrt(2.0 / (l2 * l2 * (B + root)))  # the other root of I1 − 3 = Jm, without cancellation
-    P1, P2 = load_sums(N, c, kappa)
-    s2 = math.expm1(1.5 * math.log1p(l2 - 1.0)) + u * l2 * l2  # λ1i λ2p² − 1, without cancellation
-    geo = np.array([lo, lock, P1, P2, l2 ** -0.5, s2])
+    geo = criteria_geo(l1, u, N, c, kappa, l2, Jm)
+    lo, lock = geo[0], geo[1]
     dc = min(v, (min(lm, lock) - l1) / (1.0 + sN1))
     crush = (l1 - lo) / sN1 * (1.0 - 1e-12) if sN1 > 0.0 else math.inf
     first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, min(dc, crush), out_modes, X, W, geo)

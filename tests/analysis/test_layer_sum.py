@@ -131,3 +131,53 @@ def test_past_failure_the_crushed_curve_goes_on_to_its_end():
     tr = simulate(a, Viscoelastic(), np.linspace(0, 0.02, 5), ("sine", 3000.0, 20.0), layers="per-layer")
     assert np.all(np.isfinite(tr.angle))
     assert analyse(CONSISTENT, (), layers="per-layer").end is None  # 10 layers: the stretch limit ends it
+
+
+def _every_layer(kind, d, l1, u, N, c, l2, Jm, phi2):
+    """The loss-of-tension margin (kind 2 LT1, 3 LT2) written out over every layer of both halves, in numpy."""
+    n = np.arange(N + 2.0)
+    lam = l1 + d * (1 + n * c / 2)  # the active half
+    x = lam * lam
+    G = Jm / (Jm - (x + l2**2 + 1 / (x * l2**2) - 3))
+    field = np.where((n >= 1) & (n <= N), phi2 * x * l2**2, 0.0)
+    sM = (N + 1) * c / 2
+    if kind == 2:
+        mech = G * (x - l2**-2 / x)  # λ² − λ0⁴/λ², λ0 = λ2p^-1/2
+        concave = -(u - sM * d)  # the concave half's outermost layer: λ' ≤ λ0
+    else:
+        mech = G * (l2**2 - 1 / (x * l2**2))
+        concave = -((l1 * l2**2 - 1) - sM * d * l2**2)  # λ'λ2p² ≤ 1
+    return max(concave, float(np.max(field - mech)))
+
+
+@pytest.mark.parametrize("Jm,l2", [(10.0, 1.5), (20.0, 2.75), (40.0, 4.0), (120.0, 2.75), (1e4, 2.75)])
+def test_a_gent_films_loss_of_tension_margin_in_log_n_layers_is_every_layers(Jm, l2):
+    """The margin from the cubic's pieces and a bisection over the concave one (layers.criterion) against
+    every layer's margin (the largest), along the curve to its end, for N from 17 (the first not taken
+    layer by layer) to 600: an interior peak missed by one layer would be off by ~1/N of the range."""
+    rng = np.random.default_rng(int(Jm))
+    seen_peak = False
+    for N in (17, 18, 40, 137, 600):
+        a = CONSISTENT.with_(active_layers=N, gent_limit=Jm, prestretch_circ=l2)
+        res = analyse(a, (), "gent", "per-layer")
+        l1 = res.lambda_1i
+        u, _ = _margins(a, l1, "gent", Jm)
+        geo = pl.criteria_geo(l1, u, N, a.c, 1.0, l2, Jm)
+        X, W = gram_rules(N + 1)
+        sN1 = (N + 1) * 0.5 * a.c  # the scan's range: up to the stretch bound or the concave half's crush
+        end = min((min(a.stretch_limit, geo[1]) - l1) / (1 + sN1), (l1 - geo[0]) / sN1)
+        for d in np.concatenate([rng.uniform(0, 1, 40) * end, [end * (1 - 1e-9), 1e-9 * end]]):
+            for kind in (2, 3):
+                got, phi2 = pl.criterion(kind, d, l1, u, N, a.c, 1.0, a.alpha_k, a.alpha_B, l2, Jm,
+                                         a.breakdown_field_tilde, X, W, geo)
+                want = _every_layer(kind, d, l1, u, N, a.c, l2, Jm, phi2)
+                assert got == pytest.approx(want, rel=1e-11, abs=1e-11 * abs(phi2) * l2**2 * (l1 + 2 * d) ** 2 + 1e-13)
+                n = np.arange(1, N + 1.0)
+                lam = l1 + d * (1 + n * a.c / 2)
+                x = lam**2
+                m = phi2 * x * l2**2 - Jm / (Jm - (x + l2**2 + 1 / (x * l2**2) - 3)) * (
+                    x - l2**-2 / x if kind == 2 else l2**2 - 1 / (x * l2**2))
+                seen_peak |= 0 < int(np.argmax(m)) < N - 1  # a field layer inside the half is the worst
+    assert np.all(np.isfinite(geo[6:12]) | np.isnan(geo[6:12]))
+    if Jm <= 40.0:
+        assert seen_peak  # the case the ends alone would miss was met
