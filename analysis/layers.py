@@ -385,16 +385,15 @@ def criterion(kind, d, l1, u, N, c, kappa, ak, aB, l2, Jm, Ect, X, W, geo):
 
 
 @njit(cache=True, error_model="numpy")
-def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts, out_modes, out_delta, X, W):
+def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts, out_modes, out_delta, X, W, geo):
     """Failure analysis (EMI, EB, LT1, LT2, STRETCH) and δ at each |voltage|; returns δc. X, W:
-    analysis.layer_sum.gram_rules(N + 1).
+    analysis.layer_sum.gram_rules(N + 1); geo: criteria_geo().
 
     The curve ends where the outermost layer of the active half reaches the stretch limit (or Gent's
     lock-up), or where the concave half's outermost one would be crushed to nothing (or, Gent, lock in
     compression): past that no stretch is physical, and the concave half has long lost its tension
     and the film broken down (f → ∞ there). STRETCH is the first of these only."""
     sN1 = kappa * (N + 1) * 0.5 * c  # the outermost layer of the active half: λ_{N+1} = λ1i + (1 + s)δ
-    geo = criteria_geo(l1, u, N, c, kappa, l2, Jm)
     lo, lock = geo[0], geo[1]
     dc = min(v, (min(lm, lock) - l1) / (1.0 + sN1))
     crush = (l1 - lo) / sN1 * (1.0 - 1e-12) if sN1 > 0.0 else math.inf
