@@ -217,12 +217,15 @@ def layer_tier(a: Actuator, t_nh: float) -> None:
 
     print("\nper-layer tier against the uniform model (the paper's approximation), 1000 voltages per curve")
     print(f"{'N':>5}{'failure, uniform':>18}{'per-layer':>12}{'error':>9}{'max angle, uniform':>20}{'per-layer':>11}"
-          f"{'time / curve':>14}{'vs tier 1':>11}{'vs reference':>14}")
+          f"{'time / curve':>14}{'vs tier 1':>11}{'vs reference':>14}{'Gent per layer':>16}{'vs tier 1':>11}")
     for N in (1, 5, 10, 20, 50, 100, 200, 500):
         b = a.with_(active_layers=N)
         u, pl = analyse(b), analyse(b, (), "neo-hookean", "per-layer")
         V = np.linspace(0, 0.999 * pl.failure.voltage, 1000)
         t, _ = timed(lambda: analyse(b, V, "neo-hookean", "per-layer"), repeat=20)  # best of 20, as tier 1
+        g = analyse(b, (), "gent", "per-layer")  # tiers 2 and 3 together, over its own curve
+        Vg = np.linspace(0, 0.999 * g.failure.voltage, 1000)
+        tg, _ = timed(lambda: analyse(b, Vg, "gent", "per-layer"), repeat=20)
         ref_err = ""
         if N in (1, 10, 50):
             ref = LayersReference(b)
@@ -234,7 +237,8 @@ def layer_tier(a: Actuator, t_nh: float) -> None:
             ref_err = f"{max(e + [abs(float((mp.mpf(pl.failure.voltage) - rv) / rv))]):.1e}"
         print(f"{N:>5}{u.failure.voltage / 1e3:>13.4f} kV{pl.failure.voltage / 1e3:>9.4f} kV"
               f"{abs(u.failure.voltage / pl.failure.voltage - 1):>9.1%}{np.degrees(u.failure.angle):>19.1f}°"
-              f"{np.degrees(pl.failure.angle):>10.1f}°{t * 1e3:>11.3f} ms{t / t_nh:>10.1f}x{ref_err:>14}")
+              f"{np.degrees(pl.failure.angle):>10.1f}°{t * 1e3:>11.3f} ms{t / t_nh:>10.1f}x{ref_err:>14}"
+              f"{tg * 1e3:>13.3f} ms{tg / t_nh:>10.1f}x")
 
 
 if __name__ == "__main__":

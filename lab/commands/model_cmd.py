@@ -107,6 +107,7 @@ def run_dynamics(args, a) -> int:
            "drive": args.drive, "failure_time": tr.failure_time if np.isfinite(tr.failure_time) else None,
            "peak_angle": float(np.max(tr.angle[ok])) if ok.any() else None,
            "final_angle": float(tr.angle[-1]) if ok[-1] else None, "steps": tr.steps,
+           "stiff_steps": tr.stiff_steps,  # of the steps, Rodas5's once the system proved stiff
            "points": [{"time": float(x), "voltage": float(u), "angle": (float(th) if np.isfinite(th) else None)}
                       for x, u, th in zip(tr.time[::20], tr.voltage[::20], tr.angle[::20])],
            "units": {"time": "s", "voltage": "V", "angle": "rad", "failure_time": "s", "end_cap_mass": "kg",
@@ -123,6 +124,9 @@ def run_dynamics(args, a) -> int:
     print(f"  peak angle {deg(doc['peak_angle'] or 0.0)}" + (f", breakdown at t = {tr.failure_time:.4g} s"
                                                             if doc["failure_time"] is not None else
                                                             f", final angle {deg(doc['final_angle'])}"))
+    if tr.stiff_steps > 40:  # more than the probe: Rodas5 kept the run
+        print(f"  stiff: a branch relaxes far faster than the drive changes; {tr.stiff_steps} of {tr.steps} steps "
+              "by Rodas5 (implicit), the rest by DOP853")
     for r in doc.get("frequency_response", []):
         amp = "breakdown" if r["failed"] else f"{deg(r['angle_pp'])} peak to peak, lag {r['phase_lag_deg']:.1f}°"
         print(f"  {r['frequency']:8.3g} Hz: {amp}")

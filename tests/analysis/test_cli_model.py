@@ -125,6 +125,11 @@ def test_viscoelastic_dynamics_from_the_command_line(tmp_path):
     a = bench_from_toml((BENCHES / "crawler.toml").read_text()).actuator
     tr = simulate(a, Viscoelastic(), np.linspace(0.0, 0.5, 2001), ("sine", 6000.0, 20.0), "gent", layers="per-layer")
     assert rd["peak_angle"] == pytest.approx(float(np.nanmax(tr.angle)), rel=1e-12)  # the library's answer
+    assert rd["stiff_steps"] == 0 and doc["stiff_steps"] == 0  # the default branches: DOP853 throughout
+    stiff = lab("model", str(f), "--dynamics", "viscoelastic", "--drive", "sine:20Hz:6kV", "--relaxation-times",
+                "1e-5,20")  # a branch far faster than the drive: Rodas5 takes over, and the text says so
+    assert stiff.returncode == 0, stiff.stderr
+    assert "stiff:" in stiff.stdout and "by Rodas5" in stiff.stdout
     for drive in ("square:1Hz", "sine:xHz:6kV", "sine:0Hz:6kV", "hold:4kV:-1", "hold:4kV:abc"):
         bad = lab("model", str(f), "--dynamics", "viscoelastic", "--drive", drive)
         assert bad.returncode == 2 and "--drive" in bad.stderr and "Traceback" not in bad.stderr, drive
