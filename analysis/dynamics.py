@@ -19,10 +19,10 @@ massless limit (λ from the force balance at each instant, only ξ evolves).
 
 Integration: DOP853 (Dormand–Prince 8(5,3), analysis.dop853) with its error estimate, step control and
 7th-order dense output, compiled; the film's breakdown field is checked at every accepted step (the
-run stops there: the time to failure). When the inertial system turns out stiff (a branch relaxing so
-fast that DOP853's step is held by its stability: Hairer's test, h|λ| > 6.1 on 15 accepted steps in
-a row) the rest is integrated by Rodas5 (analysis.rodas). The equations themselves are compiled in
-analysis.visco_rhs.
+run stops there: the time to failure). When the inertial system may be stiff (a branch relaxing so
+fast that DOP853's step is held by its stability, h|λ| ≲ 6 with |λ| ≥ 1/τ: 30 accepted steps of
+h ≥ 2τ_min), Rodas5 (analysis.rodas) is tried for 40 steps and integrates the rest if it advances
+farther per right-hand side; otherwise DOP853 carries on. The equations are in analysis.visco_rhs.
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ import numpy as np
 from numba import njit
 
 from .dop853 import C, dense, dense_coefficients, error_norm, stage
-from .rodas import rosenbrock
 from .visco_rhs import _kink, _massless_delta, _rhs, _volts, volts_at
 
 RHO_STEEL = 7850.0  # kg/m³, the spring
@@ -59,24 +58,24 @@ class Viscoelastic:
 
 
 @njit(cache=True, error_model="numpy")
-def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y, h0, stiff=True):
-    """Integrate from t = 0 by DOP853 (analysis.dop853) and fill out_y at t_out (sorted) from its 7th-order
-    dense output; stop at electrical breakdown, checked at every accepted step.
+def integrate(p, betas, taus, y, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y, h0, stiff, t0, j0):
+    """Integrate by DOP853 (analysis.dop853) from (t0, y) — y is updated in place — filling out_y at
+    t_out[j0:] (sorted) from its 7th-order dense output; stop at electrical breakdown, checked at every
+    accepted step. With ``stiff``, stop where the system may be stiff (30 accepted steps of h ≥ 2τ_min)
+    for the caller to try Rodas5 (see run()).
 
-    Returns (time of failure or NaN, steps accepted, steps rejected, of those accepted Rodas5's); with
-    ``stiff`` False the switch to Rodas5 is never made (tests compare the two)."""
-    n = y0.size
-    y = y0.copy()
+    Returns (time of failure or NaN, steps accepted, steps rejected, stopped for Rodas5, t, j, h, the
+    simulated time DOP853 advanced per right-hand side over its last 15 steps)."""
+    n = y.size
     K = np.empty((16, n))
     yt = np.empty(n)
     yn = np.empty(n)
     F = np.empty((7, n))
-    t, h = 0.0, h0
-    j = 0
+    t, h = t0, h0
+    j = j0
     acc = rej = 0
     t_end = t_out[t_out.size - 1]
-    by_rodas = 0
-    while j < t_out.size and t_out[j] <= 0.0:
+    while j < t_out.size and t_out[j] <= t0:
         out_y[j] = y
         j += 1
     Kd = n - 1  # the massless δ's place in y (the ξ come first): carried, its rates 0, solved in _rhs
@@ -141,22 +140,11 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
                 for jj in range(j, t_out.size):
                     for i in range(n):
                         out_y[jj, i] = math.nan
-                return t, acc, rej, by_rodas
+                return t, acc, rej, False, t, j, h, 0.0
             ring_t[acc % 16], ring_n[acc % 16] = t, acc + rej
-            if detect and stiff_run >= 30:  # try Rodas5: it keeps the rest if it advances faster per right-hand side
+            if detect and stiff_run >= 30:  # Rodas5 may be the faster: the caller tries it (run())
                 old = (acc + 1) % 16  # the oldest of the ring
-                mine = (t - ring_t[old]) / (12.0 * (acc + rej - ring_n[old]))
-                tf, a2, r2, t, j, h, back = rosenbrock(p, betas, taus, y, t, j, t_out, kind, tk, vk, vpp, freq, rtol,
-                                                       atol, ect, out_y, h, mine)
-                acc += a2
-                rej += r2
-                by_rodas += a2
-                if not back:
-                    return tf, acc, rej, by_rodas
-                detect = False  # DOP853 was the faster: it carries on from where Rodas5 stopped
-                _rhs(t, y, K[0], p, betas, taus, kind, tk, vk, vpp, freq)
-                rejected = False
-                continue
+                return math.nan, acc, rej, True, t, j, h, (t - ring_t[old]) / (12.0 * (acc + rej - ring_n[old]))
             fac = 10.0 if err == 0.0 else min(10.0, 0.9 * err ** -0.125)
             h *= min(1.0, fac) if rejected else fac
             rejected = False
@@ -169,7 +157,29 @@ def integrate(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ec
                 for i in range(n):
                     out_y[jj, i] = math.nan
             break
-    return math.nan, acc, rej, by_rodas
+    return math.nan, acc, rej, False, t, j, h, 0.0
+
+
+def run(p, betas, taus, y0, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y, h0, stiff=True):
+    """From t = 0 to t_out[-1]: DOP853, and where it stops for stiffness Rodas5 (analysis.rodas, compiled
+    only when first needed) for 40 steps, keeping the rest if it advanced farther per right-hand side (a
+    step counted as 10: 8 stages, the Jacobian and the solves); if not, DOP853 carries on to the end.
+
+    Returns (time of failure or NaN, steps accepted, steps rejected, of those accepted Rodas5's)."""
+    y = y0.copy()
+    tf, acc, rej, stop, t, j, h, pace = integrate(p, betas, taus, y, t_out, kind, tk, vk, vpp, freq, rtol, atol,
+                                                  ect, out_y, h0, stiff, 0.0, 0)
+    if not stop:
+        return tf, acc, rej, 0
+    from .rodas import rosenbrock
+
+    tf, a2, r2, t, j, h, back = rosenbrock(p, betas, taus, y, t, j, t_out, kind, tk, vk, vpp, freq, rtol, atol,
+                                           ect, out_y, h, pace)
+    if not back:
+        return tf, acc + a2, rej + r2, a2
+    tf, a3, r3, _, _, _, _, _ = integrate(p, betas, taus, y, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect, out_y,
+                                          h, False, t, j)
+    return tf, acc + a2 + a3, rej + r2 + r3, a2
 
 
 @dataclass(frozen=True)
@@ -269,8 +279,8 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
     out = np.empty((t.size, y0.size))
     period = 1.0 / freq if kind == 1 and freq > 0 else max(float(t[-1]), 1e-6)
     h0 = min(1e-4 * period, 1e-3 * float(taus.min()) if K else 1.0, 1e-5)
-    tf, acc, rej, by_rodas = integrate(p, betas, taus, y0, t, kind, tk, vk, vpp, freq, rtol, atol,
-                                       a.breakdown_field_tilde if breakdown else math.inf, out, h0, stiff)
+    tf, acc, rej, by_rodas = run(p, betas, taus, y0, t, kind, tk, vk, vpp, freq, rtol, atol,
+                                 a.breakdown_field_tilde if breakdown else math.inf, out, h0, stiff)
     d = out[:, 0] if inertial else out[:, nx]
     xi = out[:, 2:] if inertial else out[:, :nx]
     volts = volts_at(t, kind, tk, vk, vpp, freq)
@@ -330,8 +340,8 @@ class Stepper:
             return self.angle
         self._t[0] = self._tk[1] = dt
         self._vk[0], self._vk[1] = v0, v1
-        integrate(self.p, self.betas, self.taus, self.y, self._t, 0, self._tk, self._vk, 0.0, 0.0, 1e-10,
-                  self._atol, math.inf, self._out, min(dt, 1e-3 * float(self.taus.min()) if self.K else dt))
+        run(self.p, self.betas, self.taus, self.y, self._t, 0, self._tk, self._vk, 0.0, 0.0, 1e-10,
+            self._atol, math.inf, self._out, min(dt, 1e-3 * float(self.taus.min()) if self.K else dt))
         if np.all(np.isfinite(self._out[0])):  # past the stretch bound the state is held (the caller's breakdown)
             self.y = self._out[0].copy()
         return self.angle

@@ -158,7 +158,9 @@ def _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo):
     # the active half: with the field each neo-Hookean margin is a λ² + b/λ² convex in λ², without it
     # one falling in λ, so its worst layer is one of n = 0, 1, N, N + 1; a Gent film's, see _gent_worst
     if Jm < 1e299:
-        return max(worst, _gent_worst(kind, d, l1, u, N, c, kappa, l2, Jm, phi2, geo))
+        off = 6 if kind == 2 else 9  # the cubic's roots for this criterion
+        return max(worst, _gent_worst(kind, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2, geo[off], geo[off + 1],
+                                      geo[off + 2]))
     ends = N + 2 > 4
     for j in range(4 if ends else N + 2):
         n = (j if j < 2 else N + j - 2) if ends else j
@@ -184,17 +186,16 @@ GENT_DIRECT = 16
 """Up to this many field layers a Gent film's margins are taken layer by layer."""
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _gent_worst(kind, d, l1, u, N, c, kappa, l2, Jm, phi2, geo):
+@njit(cache=True, error_model="numpy")  # a call, not inlined: inlined in each criterion loop it took 25 s to compile
+def _gent_worst(kind, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2, r0, r1, r2):
     """The largest of the active half's margins for a Gent film, in O(log N) layers.
 
     With x = λ² a field layer's margin is m(x) = Φ̃²λ2p² x − h(x), h = J(x² − λ2p⁻²)/Q (LT1) or
     J(λ2p² x − λ2p⁻²)/Q (LT2), Q = −x² + (J + 3 − λ2p²) x − λ2p⁻² > 0 below lock-up: m″ = −h″ has the sign
-    of minus a cubic in x that depends on the film alone, whose roots solve() finds once (geo[6:9] LT1,
-    geo[9:12] LT2). Between them m is convex in x (its largest layer is an end of the stretch) or concave
+    of minus a cubic in x that depends on the film alone, whose roots criteria_geo() finds once (r0-r2,
+    NaN where none). Between them m is convex in x (its largest layer is an end of the stretch) or concave
     (one peak: found by bisecting the layers' differences); the layers' x rise with n. The two layers
     without field, n = 0 and N + 1, are taken as they are."""
-    l0, s2 = geo[4], geo[5]
     worst = max(_active(kind, 0, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2),
                 _active(kind, N + 1, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2))
     s = kappa * 0.5 * c
@@ -202,13 +203,13 @@ def _gent_worst(kind, d, l1, u, N, c, kappa, l2, Jm, phi2, geo):
         for n in range(1, N + 1 if s * d > 0.0 else min(N, 1) + 1):
             worst = max(worst, _active(kind, n, d, l1, u, N, c, kappa, l2, Jm, phi2, l0, s2))
         return worst
-    off = 6 if kind == 2 else 9
     a = 1
     for r in range(4):  # the pieces between the cubic's roots (NaN: none), then up to N
-        if r < 3 and not (geo[off + r] == geo[off + r]):
+        root = r0 if r == 0 else (r1 if r == 1 else r2)
+        if r < 3 and not (root == root):
             continue
         if r < 3:
-            nr = ((math.sqrt(geo[off + r]) - l1) / d - 1.0) / s  # the layer index where x crosses the root
+            nr = ((math.sqrt(root) - l1) / d - 1.0) / s  # the layer index where x crosses the root
             if nr < a:
                 continue
             b = min(int(nr), N)
@@ -257,21 +258,26 @@ def inflections(kind, l2, Jm, xa, xb, out):
     e = 1.0 / L
     c1 = Jm + 3.0 - L
     c3, c2, cl = (c1, -6.0 * e, 3.0 * c1 * e) if kind == 2 else (L, -3.0 * e, 3.0 * e * (c1 - L))
-    # turning points: 3c3 x² + 2c2 x + cl = 0
-    pts = [xa]
+    # turning points: 3c3 x² + 2c2 x + cl = 0; the pieces' ends, ascending, in pts[:npts]
+    pts = np.empty(4)
+    pts[0] = xa
+    npts = 1
     disc = c2 * c2 - 3.0 * c3 * cl
     if disc > 0.0 and c3 != 0.0:
         r = math.sqrt(disc)
         q = -(c2 + math.copysign(r, c2))
-        for x in (q / (3.0 * c3), cl / q if q != 0.0 else math.nan):
+        t1 = q / (3.0 * c3)
+        t2 = cl / q if q != 0.0 else math.nan
+        for x in (min(t1, t2), max(t1, t2)):
             if xa < x < xb:
-                pts.append(x)
-    pts.append(xb)
-    pts.sort()
+                pts[npts] = x
+                npts += 1
+    pts[npts] = xb
+    npts += 1
     for k in range(3):
         out[k] = math.nan
     k = 0
-    for i in range(len(pts) - 1):
+    for i in range(npts - 1):
         lo, hi = pts[i], pts[i + 1]
         flo, fhi = _inflection_cubic(kind, lo, l2, Jm), _inflection_cubic(kind, hi, l2, Jm)
         if flo == 0.0 or (flo < 0.0) == (fhi < 0.0):

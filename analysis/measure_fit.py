@@ -376,16 +376,16 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         lower, upper = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                           x_scale=xs, progress=progress, diff_step=ds_profile,
                                           jac=prof_jac)
-        # σ is never narrower than the 68 % profile interval's wider half: where the model's breakdown
-        # meets the top intact level the likelihood is far from quadratic, and the linearised σ alone
-        # under-covered (measured over 200 seeded (μ, k) runs: ±1σ 63.5 %, pull sd 2.9; with the floor
-        # 68.5 % / 97.5 %, sd 0.96). (A floor of half the 95 % interval was needed while the censoring
-        # had a kink; without it, it over-covered: ±2σ 98.5 %.)
+        # σ is the 68 % profile interval's half-width (Δχ² = 1: the linearised σ where the likelihood is
+        # quadratic). Where the model's breakdown meets the top intact level it is far from quadratic,
+        # and the linearised σ alone under-covered (200 seeded (μ, k) runs: ±1σ 63.5 %, pull sd 2.9). The
+        # wider half as a floor over it held (μ, k) (68.5 % / 97.5 %) but over-covered (μ, k, B0), whose
+        # estimates run along a valley (±1σ 74-76 %); the half-width is on target for both (README, fits).
         lo95, hi95 = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                         x_scale=xs, rise=4.0, diff_step=ds_profile,
                                         jac=prof_jac)
         sig_lin = sig.copy()
-        sig = np.maximum(sig, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
+        sig = 0.5 * (np.exp(upper) - np.exp(lower))
     else:
         sig_lin = sig.copy()
         lower, upper = sol.x[:k] - sd[:k], sol.x[:k] + sd[:k]

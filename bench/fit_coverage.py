@@ -40,6 +40,7 @@ CASES = {
     "mu_k_start_10x": (["shear_modulus", "spring_rate"], True, 25.0),  # prior μ 10x off the truth
     "mu_k_B0": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], False, 10.0),
     "mu_k_B0_length": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], True, 1.0),  # prior = truth
+    "mu_k_B0_prior_off": (["shear_modulus", "spring_rate", "spring_bending_stiffness"], True, 10.0),  # μ 2.4x off
     "mu_visco": (["shear_modulus"], False, 10.0),  # a creeping world, fitted by tier 4 (lab fit --dynamics)
     # one spring: its modulus E moves k and B0 together through the coil formulas (the default gives
     # neither, so both follow E), the physically consistent way to fit the spring

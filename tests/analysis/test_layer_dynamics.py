@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 
 from analysis.curve import analyse
 from analysis.dynamics import (RHO_STEEL, RHO_VHB, Stepper, Viscoelastic, _params, _slots, angles_at,
-                               integrate, simulate)
+                               run, simulate)
 from lab.config import BENCHES, bench_from_toml
 
 CRAWLER = bench_from_toml((BENCHES / "crawler.toml").read_text()).actuator
@@ -83,8 +83,8 @@ def test_kappa_zero_is_the_uniform_tier_4():
     out = np.empty((t.size, y0.size))
     atol = np.full(y0.size, 1e-13)
     atol[1] = 1e-13 * max(1.0, math.sqrt(p[10]))
-    integrate(p, np.array(v.modulus_ratio), np.array(v.relaxation_time), y0, t, 1, np.zeros(1), np.zeros(1),
-              6000.0, 20.0, 1e-10, atol, CRAWLER.breakdown_field_tilde, out, 1e-6)
+    run(p, np.array(v.modulus_ratio), np.array(v.relaxation_time), y0, t, 1, np.zeros(1), np.zeros(1),
+        6000.0, 20.0, 1e-10, atol, CRAWLER.breakdown_field_tilde, out, 1e-6)
     scale = np.max(np.abs(uni.angle))
     assert np.max(np.abs(out[:, 0] * CRAWLER.angle_scale - uni.angle)) < 1e-9 * scale
 

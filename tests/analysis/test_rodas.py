@@ -128,3 +128,15 @@ def test_the_richest_model_when_stiff_under_a_kinked_table_against_radau():
     gent_explicit = simulate(a, STIFF, t, ("table", tk, vk), "gent", rtol=1e-10, layers="per-layer", stiff=False)
     assert gent.stiff_steps > 0.5 * gent.steps and math.isnan(gent.failure_time)
     assert np.max(np.abs(gent.angle - gent_explicit.angle)) < 1e-8
+
+
+def test_a_stiff_run_stops_at_breakdown_where_dop853_alone_does():
+    t = np.linspace(0, 0.2, 401)
+    drive = ("table", np.array([0.0, 0.2]), np.array([0.0, 12000.0]))  # a ramp through breakdown
+    got = simulate(CRAWLER, STIFF, t, drive, rtol=1e-10)
+    explicit = simulate(CRAWLER, STIFF, t, drive, rtol=1e-10, stiff=False)
+    assert got.stiff_steps > 0.5 * got.steps
+    assert math.isfinite(got.failure_time) and abs(got.failure_time - explicit.failure_time) < 2e-3  # a step
+    before = t < min(got.failure_time, explicit.failure_time)
+    assert np.max(np.abs(got.angle[before] - explicit.angle[before])) < 1e-8
+    assert np.all(np.isnan(got.angle[t > got.failure_time]))  # nothing after the failure is made up

@@ -72,7 +72,8 @@ def test_a_prior_2_4x_off_fits_back_to_the_truth(prior_off, tmp_path):
     mu, k = doc["parameters"]["shear_modulus"], doc["parameters"]["spring_rate"]
     assert abs(mu["value"] - 15e3) < 3 * mu["sigma"] and abs(k["value"] - TRUE.k) < 3 * k["sigma"]
     assert mu["lower95"] < mu["lower"] < mu["value"] < mu["upper"] < mu["upper95"]  # the 68 % and 95 % profiles
-    assert 0 < mu["sigma_linear"] <= mu["sigma"]  # the stated σ is never narrower than the Jacobian's
+    assert mu["sigma_linear"] > 0  # the Jacobian's σ, reported beside; the stated one is the profile's half-width
+    assert mu["sigma"] == pytest.approx(0.5 * (mu["upper"] - mu["lower"]), rel=1e-12)
     assert doc["censoring"]["method"] == "interval"
     nz = doc["nuisance"]
     assert {"laser_zero", "spot_distance_0", "spot_distance_1", "active_length"} <= set(nz)
