@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from .dop853 import C, dense, dense_coefficients, error_norm, stage
-from .visco_rhs import _kink, _massless_delta, _rhs, _volts, volts_at
+from .visco_rhs import _massless_delta, _rhs, _volts, clip_step, volts_at
 
 RHO_STEEL = 7850.0  # kg/m³, the spring
 RHO_VHB = 960.0  # kg/m³, VHB 4910 (3M's data sheet value; not measured here)
@@ -90,14 +90,7 @@ def integrate(p, betas, taus, y, t_out, kind, tk, vk, vpp, freq, rtol, atol, ect
     ring_n = np.zeros(16)
     kn = 0  # the table drive's next kink: no step crosses one (a kink would stall an 8th-order step)
     while t < t_end:
-        snap = math.nan  # the end or the kink a clipped step lands on: t is set to it exactly, not t + h
-        if t + h >= t_end:
-            h, snap = t_end - t, t_end
-        if kind == 0:
-            while kn < tk.size and (tk[kn] <= t or not _kink(tk, vk, kn)):
-                kn += 1
-            if kn < tk.size and t + h >= tk[kn]:
-                h, snap = tk[kn] - t, tk[kn]
+        h, snap, kn = clip_step(t, h, t_end, kind, tk, vk, kn)
         for s in range(1, 12):
             stage(K, s, y, yt, h, n)
             _rhs(t + C[s] * h, yt, K[s], p, betas, taus, kind, tk, vk, vpp, freq)

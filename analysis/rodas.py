@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .visco_rhs import _kink, _rhs, _volts, arrow_solve, jacobian, second_derivative
+from .visco_rhs import _rhs, _volts, arrow_solve, clip_step, jacobian, second_derivative
 
 GAMMA = 0.19
 A = np.zeros((8, 8))
@@ -94,14 +94,7 @@ def rosenbrock(p, betas, taus, y, t, j, t_out, kind, tk, vk, vpp, freq, rtol, at
     rejected = False
     kn = 0
     while t < t_end:
-        snap = math.nan
-        if t + h >= t_end:
-            h, snap = t_end - t, t_end
-        if kind == 0:
-            while kn < tk.size and (tk[kn] <= t or not _kink(tk, vk, kn)):
-                kn += 1
-            if kn < tk.size and t + h >= tk[kn]:
-                h, snap = tk[kn] - t, tk[kn]
+        h, snap, kn = clip_step(t, h, t_end, kind, tk, vk, kn)
         alpha = 1.0 / (h * GAMMA)
         for s in range(8):
             if s == 0:

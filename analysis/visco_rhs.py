@@ -135,6 +135,22 @@ def _rhs_layers(y, out, q, p, betas, taus):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def clip_step(t, h, t_end, kind, tk, vk, kn):
+    """The step from t clipped to the end and, for a table drive, to its next kink (no step crosses one:
+    a kink would stall a high-order step). Returns (h, the time the step lands on exactly or NaN, kn: the
+    next kink's index, advanced past t)."""
+    snap = math.nan  # the end or the kink a clipped step lands on: t is set to it exactly, not t + h
+    if t + h >= t_end:
+        h, snap = t_end - t, t_end
+    if kind == 0:
+        while kn < tk.size and (tk[kn] <= t or not _kink(tk, vk, kn)):
+            kn += 1
+        if kn < tk.size and t + h >= tk[kn]:
+            h, snap = tk[kn] - t, tk[kn]
+    return h, snap, kn
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _kink(tk, vk, i):
     """Whether the piecewise-linear drive's slope changes at knot i (collinear knots are not kinks)."""
     n = tk.size
