@@ -296,7 +296,6 @@ def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> 
     d_end = pl.solve(l1, u, v, a.active_layers, a.c, kappa, a.S1, a.alpha_k, a.alpha_B, l2, a.lambda_free,
                      a.stretch_limit, Jm, a.breakdown_field_tilde, a.voltage_scale, V, modes_d, delta, X, W, geo)
 
-
     def state(dm: float) -> ModeState:  # the force by the layer rule: O(1) in N, as the curve's
         f, E, _, _ = pl.force_q(dm, l1, a.active_layers, a.c, kappa, a.alpha_k, a.alpha_B, l2, Jm, X, W, geo)
         phi2 = f / (l2 * l2 * E) if dm > 0 else 0.0
