@@ -291,15 +291,16 @@ def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> 
         l1, u, v = initial_stretch(a.S0, a.alpha_k, l2, a.lambda_free)
         warnings = validity_warnings(a, l1, u, v)
     modes_d, delta = np.empty(len(MODES)), np.empty(V.size)
-    X, W = gram_rules(a.active_layers + 1)
-    geo = pl.criteria_geo(l1, u, a.active_layers, a.c, kappa, l2, Jm)
-    d_end = pl.solve(l1, u, v, a.active_layers, a.c, kappa, a.S1, a.alpha_k, a.alpha_B, l2, a.lambda_free,
-                     a.stretch_limit, Jm, a.breakdown_field_tilde, a.voltage_scale, V, modes_d, delta, X, W, geo)
+    N, c, ak, aB, vscale, ascale = a.active_layers, a.c, a.alpha_k, a.alpha_B, a.voltage_scale, a.angle_scale
+    X, W = gram_rules(N + 1)
+    geo = pl.criteria_geo(l1, u, N, c, kappa, l2, Jm)
+    d_end = pl.solve(l1, u, v, N, c, kappa, a.S1, ak, aB, l2, a.lambda_free, a.stretch_limit, Jm,
+                     a.breakdown_field_tilde, vscale, V, modes_d, delta, X, W, geo)
 
     def state(dm: float) -> ModeState:  # the force by the layer rule: O(1) in N, as the curve's
-        f, E, _, _ = pl.force_q(dm, l1, a.active_layers, a.c, kappa, a.alpha_k, a.alpha_B, l2, Jm, X, W, geo)
+        f, E, _, _ = pl.force_q(dm, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
         phi2 = f / (l2 * l2 * E) if dm > 0 else 0.0
-        return ModeState(math.sqrt(max(phi2, 0.0)) * a.voltage_scale, l1 + dm, dm * a.angle_scale)
+        return ModeState(math.sqrt(max(phi2, 0.0)) * vscale, l1 + dm, dm * ascale)
 
     modes = {m: (None if dm != dm else state(dm)) for m, dm in zip(MODES, modes_d.tolist())}
     stack = np.where(np.isnan(modes_d), np.inf, modes_d)
@@ -307,8 +308,8 @@ def _analyse_layers(a: Actuator, V: np.ndarray, material: str, kappa: float) -> 
     fail = modes[failure_mode]
     assert fail is not None
     crushed = modes["STRETCH"] is None and d_end > 0  # the curve ends before the stretch limit
-    return Analysis(a, l1, l1 * a.L1, a.alpha_k, a.alpha_B, failure_mode, fail, modes, V, l1 + delta,
-                    delta * a.angle_scale, warnings, state(d_end) if crushed else None)
+    return Analysis(a, l1, l1 * a.L1, ak, aB, failure_mode, fail, modes, V, l1 + delta,
+                    delta * ascale, warnings, state(d_end) if crushed else None)
 
 
 def _margins(a: Actuator, l1: float, material: str, Jm: float) -> tuple[float, float]:

@@ -20,8 +20,9 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-SIZES = np.array([4, 6, 8, 12, 16, 24, 32, 48])
-"""The rules' node counts, smallest first."""
+SIZES = np.array([4, 8, 12, 16, 24, 32, 48])
+"""The rules' node counts, smallest first: multiples of 4, the lanes the sums are vectorised over
+(analysis.layers), so that no node is summed one at a time (6 nodes cost as much as 8)."""
 _R = np.exp(math.log(1e18) / (2.0 * SIZES - 4.0))
 REACH = 0.5 * (_R + 1.0 / _R)
 """REACH[k]: the least distance x (half-widths from the middle) of the nearest singularity for which

@@ -28,47 +28,31 @@ from .gent import _G
 from .layer_sum import SIZES, rule_index
 from .roots import BISECTIONS, SCAN, converged, midpoint, scan_point
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _gg(dd, l1, l2, Jm, G1, deriv):
-    """(G g(λ) − G g(λ1i), d(G g)/dλ) at λ = λ1i + dd, the first without cancellation as dd → 0 (the
-    identities of analysis.gent); G1 = G(λ1i). Two divisions (1/λ and G) where the terms written out
-    take eleven; the derivative only if ``deriv``."""
-    lam = l1 + dd
-    ia = 1.0 / lam
-    ia2 = ia * ia
-    il2 = 1.0 / (l2 * l2)
-    il1 = 1.0 / l1
-    G = Jm / (Jm - (lam * lam + l2 * l2 + il2 * ia2 - 3.0))
-    g = lam - il2 * ia2 * ia
-    dJ = (lam + l1) * (1.0 - il2 * ia2 * il1 * il1)
-    dg = 1.0 + il2 * il1 * il1 * il1 * ia * (1.0 + l1 * ia * (1.0 + l1 * ia))
-    diff = dd * (G * G1 * dJ * g / Jm + G1 * dg)
-    if not deriv:
-        return diff, 0.0
-    return diff, G * G / Jm * (2.0 * lam - 2.0 * il2 * ia2 * ia) * g + G * (1.0 + 3.0 * il2 * ia2 * ia2)
+LANES = 64
+"""Nodes a chunk: each sum over nodes writes its terms to a buffer of 2 × LANES first, then adds them up."""
 
 
 @njit(cache=True, error_model="numpy")
 def force(d, l1, N, c, kappa, ak, aB, l2, Jm):
     """(f(δ), E(δ), df/dδ, dE/dδ): f with its rest value, 0, subtracted term by term; the direct sum
-    over the N + 2 layers."""
-    return _direct(d, l1, N, c, kappa, ak, aB, l2, Jm, True)
+    over the N + 2 layers, one term at a time (the reference the rules are held to)."""
+    return _direct(d, l1, N, c, kappa, ak, aB, l2, Jm)
 
 
 @njit(cache=True, error_model="numpy")
 def force_fE(d, l1, N, c, kappa, ak, aB, l2, Jm):
     """(f(δ), E(δ)) without the derivatives: what the dynamics' right-hand side needs."""
-    f, E, _, _ = _direct(d, l1, N, c, kappa, ak, aB, l2, Jm, False)
+    f, E, _, _ = _direct(d, l1, N, c, kappa, ak, aB, l2, Jm)
     return f, E
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _direct(d, l1, N, c, kappa, ak, aB, l2, Jm, deriv):
+def _direct(d, l1, N, c, kappa, ak, aB, l2, Jm):
     G1 = _G(l1, l2, Jm) if Jm < 1e299 else 1.0
     f = (0.5 * ak + aB) * d
     df = 0.5 * ak + aB
     for n in range(N + 2):
-        t, dt = _term(float(n), d, l1, c, kappa, l2, Jm, G1, deriv)
+        t, dt = _term(float(n), d, l1, c, kappa, l2, Jm, G1)
         f += t
         df += dt
     P1, P2 = load_sums(N, c, kappa)
@@ -76,31 +60,121 @@ def _direct(d, l1, N, c, kappa, ak, aB, l2, Jm, deriv):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _term(n, d, l1, c, kappa, l2, Jm, G1, deriv):
-    """Layer n's share of (f, df/dδ) (df 0 unless ``deriv``), for any real n (a rule's node): the summand
-    of force(). (1+s)[Gg(λn) − Gg1] − s[Gg(λ'n) − Gg1], each difference δ times its divided difference
-    (the identities of analysis.gent): no cancellation as δ → 0."""
+def _term(n, d, l1, c, kappa, l2, Jm, G1):
+    """Layer n's share of (f, df/dδ), for any real n (a rule's node): the summand of force()."""
+    if Jm >= 1e299:
+        return _nh_term(n, d, l1, c, kappa, l2)
+    return _gent_term(n, d, l1, c, kappa, l2, Jm, G1)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _nh_term(n, d, l1, c, kappa, l2):
+    """Layer n's share, neo-Hookean: (1+s)[g(λn) − g1] − s[g(λ'n) − g1] with g's divided difference
+    (λ² + λλ1i + λ1i²)/(λ³λ1i³λ2p²) as (1/λ + λ1i/λ² + λ1i²/λ³)/(λ1i³λ2p²): no cancellation as δ → 0.
+    Straight-line code, so that a loop over nodes vectorises."""
+    w = 1.0 + n * c
+    s = kappa * n * 0.5 * c
+    a1 = 1.0 + s
+    il2 = 1.0 / (l2 * l2)
+    k3 = il2 / (l1 * l1 * l1)
+    ia = 1.0 / (l1 + a1 * d)
+    ib = 1.0 / (l1 - s * d)
+    ga = 1.0 + k3 * ia * (1.0 + l1 * ia * (1.0 + l1 * ia))
+    gb = 1.0 + k3 * ib * (1.0 + l1 * ib * (1.0 + l1 * ib))
+    ia2 = ia * ia
+    ib2 = ib * ib
+    return w * d * (a1 * a1 * ga + s * s * gb), \
+        w * (a1 * a1 * (1.0 + 3.0 * il2 * ia2 * ia2) + s * s * (1.0 + 3.0 * il2 * ib2 * ib2))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _gent_term(n, d, l1, c, kappa, l2, Jm, G1):
+    """Layer n's share, Gent film (G1 = G(λ1i)): each difference G g(λ) − G g(λ1i) is δ times its divided
+    difference G1 (H ΔJ g + Δg), H = 1/(Jm − J(λ)) = G/Jm, ΔJ and Δg the divided differences of J = I1 − 3
+    and g (the identities of analysis.gent): no cancellation as δ → 0; d(G g)/dλ = Jm H (2 H g² + g′).
+    Straight-line code, so that a loop over nodes vectorises."""
     w = 1.0 + n * c
     s = kappa * n * 0.5 * c
     a1 = 1.0 + s
     la = l1 + a1 * d
     lb = l1 - s * d
-    if Jm >= 1e299:  # g's divided difference (λ² + λλ1i + λ1i²)/(λ³λ1i³λ2p²) as (1/λ + λ1i/λ² + λ1i²/λ³)/(λ1i³λ2p²)
-        il2 = 1.0 / (l2 * l2)
-        k3 = il2 / (l1 * l1 * l1)
-        ia = 1.0 / la
-        ib = 1.0 / lb
-        ga = 1.0 + k3 * ia * (1.0 + l1 * ia * (1.0 + l1 * ia))
-        gb = 1.0 + k3 * ib * (1.0 + l1 * ib * (1.0 + l1 * ib))
-        ia2 = ia * ia
-        ib2 = ib * ib
-        F = w * d * (a1 * a1 * ga + s * s * gb)
-        if not deriv:
-            return F, 0.0
-        return F, w * (a1 * a1 * (1.0 + 3.0 * il2 * ia2 * ia2) + s * s * (1.0 + 3.0 * il2 * ib2 * ib2))
-    Da, Pa = _gg(a1 * d, l1, l2, Jm, G1, deriv)
-    Db, Pb = _gg(-s * d, l1, l2, Jm, G1, deriv)
-    return w * (a1 * Da - s * Db), w * (a1 * a1 * Pa + s * s * Pb)
+    il2 = 1.0 / (l2 * l2)
+    il1 = 1.0 / l1
+    ia = 1.0 / la
+    ib = 1.0 / lb
+    ia2 = ia * ia
+    ib2 = ib * ib
+    Ha = 1.0 / (Jm - (la * la + l2 * l2 + il2 * ia2 - 3.0))
+    Hb = 1.0 / (Jm - (lb * lb + l2 * l2 + il2 * ib2 - 3.0))
+    ga = la - il2 * ia2 * ia
+    gb = lb - il2 * ib2 * ib
+    k3 = il2 * il1 * il1 * il1
+    Da = G1 * (Ha * (la + l1) * (1.0 - il2 * ia2 * il1 * il1) * ga + 1.0 + k3 * ia * (1.0 + l1 * ia * (1.0 + l1 * ia)))
+    Db = G1 * (Hb * (lb + l1) * (1.0 - il2 * ib2 * il1 * il1) * gb + 1.0 + k3 * ib * (1.0 + l1 * ib * (1.0 + l1 * ib)))
+    Pa = Jm * Ha * (2.0 * Ha * ga * ga + 1.0 + 3.0 * il2 * ia2 * ia2)
+    Pb = Jm * Hb * (2.0 * Hb * gb * gb + 1.0 + 3.0 * il2 * ib2 * ib2)
+    return w * d * (a1 * a1 * Da + s * s * Db), w * (a1 * a1 * Pa + s * s * Pb)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _fill(k, start, m, d, l1, N, c, kappa, l2, Jm, G1, X, W, buf):
+    """buf[j], buf[LANES + j] = weight × (term, its derivative) at the j-th node, j < m: rule k's nodes, or
+    (k < 0) the layers from ``start`` on, the ones past N + 1 weighted 0 (m a multiple of 4). One loop per
+    case, each without a branch inside, so that each vectorises (4 nodes at once: 4.6× the scalar loop)."""
+    if Jm >= 1e299:
+        if k >= 0:
+            for j in range(m):
+                t, dt = _nh_term(X[k, j], d, l1, c, kappa, l2)
+                buf[j] = W[k, j] * t
+                buf[LANES + j] = W[k, j] * dt
+        else:
+            for j in range(m):
+                t, dt = _nh_term(float(min(start + j, N + 1)), d, l1, c, kappa, l2)
+                w = 1.0 if start + j < N + 2 else 0.0
+                buf[j] = w * t
+                buf[LANES + j] = w * dt
+    elif k >= 0:
+        for j in range(m):
+            t, dt = _gent_term(X[k, j], d, l1, c, kappa, l2, Jm, G1)
+            buf[j] = W[k, j] * t
+            buf[LANES + j] = W[k, j] * dt
+    else:
+        for j in range(m):
+            t, dt = _gent_term(float(min(start + j, N + 1)), d, l1, c, kappa, l2, Jm, G1)
+            w = 1.0 if start + j < N + 2 else 0.0
+            buf[j] = w * t
+            buf[LANES + j] = w * dt
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _layer_sum(k, d, l1, N, c, kappa, l2, Jm, X, W, buf):
+    """(Σ weight × term, Σ weight × its derivative) over rule k's nodes, or (k < 0) every layer, LANES nodes
+    at a time. (Written otherwise, with the rules' sum inside the chunks' loop or in four interleaved partial
+    sums, LLVM left the rules' loop scalar: 3.8x slower at 4 nodes.)"""
+    G1 = _G(l1, l2, Jm) if Jm < 1e299 else 1.0
+    if k >= 0:
+        m = SIZES[k]
+        _fill(k, 0, m, d, l1, N, c, kappa, l2, Jm, G1, X, W, buf)
+        return _total(buf, m)
+    f, df = 0.0, 0.0
+    total = (N + 5) // 4 * 4
+    for start in range(0, total, LANES):
+        m = min(LANES, total - start)
+        _fill(-1, start, m, d, l1, N, c, kappa, l2, Jm, G1, X, W, buf)
+        a, b = _total(buf, m)
+        f += a
+        df += b
+    return f, df
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _total(buf, m):
+    """The sums of buf[:m] and buf[LANES:LANES + m], in order."""
+    f, df = 0.0, 0.0
+    for j in range(m):
+        f += buf[j]
+        df += buf[LANES + j]
+    return f, df
 
 
 @njit(cache=True, error_model="numpy")
@@ -114,30 +188,27 @@ def load_sums(N, c, kappa):
     return P1, P2
 
 
-@njit(cache=True, error_model="numpy", inline="always")  # no call: its array arguments cost refcounts
-def force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo):
+@njit(cache=True, error_model="numpy")  # a call: inlined at its six sites it tripled the first compile (11 -> 37 s)
+def force_b(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf):
     """force() with the film's layer sum by the fewest-node Gauss rule that meets 1e-18 (analysis.layer_sum),
-    the direct sum where none does. X, W = gram_rules(N + 1); geo = (lo, hi, P1, P2, λ0, λ1iλ2p² − 1): the
-    film's singular stretches, load_sums() and the criteria's constants."""
-    if N + 2 <= 4:
-        return force(d, l1, N, c, kappa, ak, aB, l2, Jm)
+    the direct sum where none does, each summed four nodes at a time. X, W = gram_rules(N + 1); geo =
+    criteria_geo(): the film's singular stretches, load_sums() and the criteria's constants; buf: 2 × LANES
+    doubles of scratch (the caller's, so that no evaluation allocates)."""
     k = rule_index(d, l1, N, c, kappa, geo[0], geo[1])
-    if k < 0:
-        return force(d, l1, N, c, kappa, ak, aB, l2, Jm)
-    G1 = _G(l1, l2, Jm) if Jm < 1e299 else 1.0
-    f = (0.5 * ak + aB) * d
-    df = 0.5 * ak + aB
-    for j in range(SIZES[k]):
-        t, dt = _term(X[k, j], d, l1, c, kappa, l2, Jm, G1, True)
-        f += W[k, j] * t
-        df += W[k, j] * dt
-    return f, l1 * geo[2] + d * geo[3], df, geo[3]
+    f, df = _layer_sum(k, d, l1, N, c, kappa, l2, Jm, X, W, buf)
+    return f + (0.5 * ak + aB) * d, l1 * geo[2] + d * geo[3], df + 0.5 * ak + aB, geo[3]
+
+
+@njit(cache=True, error_model="numpy")
+def force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo):
+    """force_b() with a buffer of its own: for a call from Python (a mode's state, the tests)."""
+    return force_b(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, np.empty(2 * LANES))
 
 
 @njit(cache=True, error_model="numpy", inline="always")  # no call: its array arguments cost refcounts
-def margin(kind, d, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, X, W, geo):
+def margin(kind, d, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, X, W, geo, buf):
     """< 0 before the criterion is met. 0 EMI, 1 EB, 2 LT1, 3 LT2 (u = λ1i − λ2p^-1/2)."""
-    f, E, df, dE = force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+    f, E, df, dE = force_b(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf)
     return _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo)
 
 
@@ -310,7 +381,8 @@ def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out, X, W, geo)
     m_hi = np.zeros(4)
     m_prev = np.zeros(4)
     left = 4
-    f, E, df, dE = force(0.0, l1, N, c, kappa, ak, aB, l2, Jm)  # once: the direct sum
+    buf = np.empty(2 * LANES)
+    f, E, df, dE = force_b(0.0, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf)
     for k in range(4):
         out[k] = math.nan
         m_prev[k] = _criterion(k, 0.0, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo)
@@ -325,7 +397,7 @@ def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out, X, W, geo)
                 break
             x = scan_point(j, dc)
             if x > prev:
-                f, E, df, dE = force_q(x, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+                f, E, df, dE = force_b(x, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf)
                 for k in range(4):
                     if found[k]:
                         continue
@@ -347,7 +419,7 @@ def first_roots(l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, dc, out, X, W, geo)
                 x = b - fb * (b - a) / (fb - fa)
                 if it >= 20 or not (a < x < b) or (a > 0.0 and b > 1e3 * a) or a == 0.0:
                     x = midpoint(a, b)
-                fx = margin(k, x, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, X, W, geo)
+                fx = margin(k, x, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, X, W, geo, buf)
                 if fx < 0.0:
                     a, fa = x, fx
                     if side == -1:
@@ -386,7 +458,7 @@ def criteria_geo(l1, u, N, c, kappa, l2, Jm):
 @njit(cache=True, error_model="numpy")
 def criterion(kind, d, l1, u, N, c, kappa, ak, aB, l2, Jm, Ect, X, W, geo):
     """margin(), callable on its own (the tests hold the O(log N) Gent margin to every layer's)."""
-    f, E, df, dE = force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+    f, E, df, dE = force_b(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, np.empty(2 * LANES))
     return _criterion(kind, d, l1, u, N, c, kappa, l2, Jm, Ect, f, E, df, dE, geo), f / (l2 * l2 * E)
 
 
@@ -410,13 +482,15 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
     for k in range(5):
         if out_modes[k] == out_modes[k] and out_modes[k] < d_fail:
             d_fail = out_modes[k]
-    f, E, _, _ = force(d_fail, l1, N, c, kappa, ak, aB, l2, Jm)  # once: the direct sum
+    buf = np.empty(2 * LANES)
+    f, E, _, _ = force_b(d_fail, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf)  # as a mode's state
     phi2_fail = f / (l2 * l2 * E) if d_fail > 0.0 else 0.0
     order = np.arange(volts.size)  # a ramp comes sorted: no sort to pay for
     for i in range(1, volts.size):
         if abs(volts[i]) < abs(volts[i - 1]):
             order = np.argsort(np.abs(volts), kind="mergesort")
             break
+    _, E0, df0, _ = force_b(0.0, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf)  # the slope at rest
     d, slope, q_prev = 0.0, 0.0, 0.0
     d2, slope2, q2 = math.nan, 0.0, 0.0  # the root before the last, for the cubic predictor
     xe, dfe, dEe = math.nan, 0.0, 0.0  # the last force evaluation: where, and its derivatives (r″ from them)
@@ -437,7 +511,6 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
             x = ((2.0 * t - 3.0) * t * t + 1.0) * d2 + ((t - 2.0) * t + 1.0) * t * h * slope2 \
                 + (3.0 - 2.0 * t) * t * t * d + (t - 1.0) * t * t * h * slope
         if d == 0.0:
-            _, E0, df0, _ = force(0.0, l1, N, c, kappa, ak, aB, l2, Jm)
             x = q * E0 / df0
         if not (lo <= x < hi):
             x = 0.5 * (lo + hi)
@@ -446,7 +519,7 @@ def solve(l1, u, v, N, c, kappa, S1, ak, aB, l2, lf, lm, Jm, Ect, vscale, volts,
         s_prev = math.inf  # the last Newton step (inf: none yet, or a bisection)
         first = True
         for _ in range(200):
-            f, E, df, dE = force_q(x, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo)
+            f, E, df, dE = force_b(x, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf)
             x_old, df_old, dE_old = xe, dfe, dEe
             xe, dfe, dEe = x, df, dE
             r = f - q * E

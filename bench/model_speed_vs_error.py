@@ -131,7 +131,7 @@ def main() -> None:
     rows = []
     for name, fn, rep in (("naive fsolve per voltage (eqs 21-22)", naive_fsolve, 3),
                           ("numpy.roots per voltage (quartics)", numpy_roots, 2),
-                          ("project (Hermite + Newton in δ)", project, 20)):
+                          ("project (Hermite + Newton in δ)", project, 200)):
         t, out = timed(fn, a, grids["linear"], repeat=rep)
         e_lin = worst_error(*out, ref, refs["linear"], ref_fail)
         e_log = worst_error(*fn(a, grids["log from 1 mV"]), ref, refs["log from 1 mV"], ref_fail)
@@ -193,7 +193,7 @@ def gent_tier(a: Actuator, t_nh: float) -> None:
         _, ref_fail, _, _ = ref.failure()
         vf = float(ref_fail)
         lin = np.linspace(1e-3 * vf, 0.999 * vf, 1000)
-        t, r = timed(lambda: analyse(g, lin, "gent"), repeat=20)
+        t, r = timed(lambda: analyse(g, lin, "gent"), repeat=200)
         sub = {"lin": np.linspace(1e-3 * vf, 0.999 * vf, 100), "log": np.geomspace(1e-3, 0.999 * vf, 100)}
         errs = {}
         for k, v in sub.items():
@@ -222,10 +222,10 @@ def layer_tier(a: Actuator, t_nh: float) -> None:
         b = a.with_(active_layers=N)
         u, pl = analyse(b), analyse(b, (), "neo-hookean", "per-layer")
         V = np.linspace(0, 0.999 * pl.failure.voltage, 1000)
-        t, _ = timed(lambda: analyse(b, V, "neo-hookean", "per-layer"), repeat=20)  # best of 20, as tier 1
+        t, _ = timed(lambda: analyse(b, V, "neo-hookean", "per-layer"), repeat=200)  # best of 200, as tier 1 (of 20 varied by 1.5x)
         g = analyse(b, (), "gent", "per-layer")  # tiers 2 and 3 together, over its own curve
         Vg = np.linspace(0, 0.999 * g.failure.voltage, 1000)
-        tg, _ = timed(lambda: analyse(b, Vg, "gent", "per-layer"), repeat=20)
+        tg, _ = timed(lambda: analyse(b, Vg, "gent", "per-layer"), repeat=200)
         ref_err = ""
         if N in (1, 10, 50):
             ref = LayersReference(b)
