@@ -89,6 +89,7 @@ class MeasurementFit(FitResult):
     sigma_linear: np.ndarray = field(default_factory=lambda: np.empty(0))  # from the Jacobian alone
     lower95: np.ndarray = field(default_factory=lambda: np.empty(0))  # the 95 % profile interval
     upper95: np.ndarray = field(default_factory=lambda: np.empty(0))
+    at_bound: dict = field(default_factory=dict)  # name -> "lower"/"upper": its 68 % interval runs to the fit's bound
 
     def to_json_dict(self) -> dict:
         doc = super().to_json_dict()
@@ -103,6 +104,8 @@ class MeasurementFit(FitResult):
             model["gent_limit"] = gent_limit(self.actuator)
         for n, sl, lo, hi in zip(self.names, self.sigma_linear, self.lower95, self.upper95):
             doc["parameters"][n].update(_finite({"sigma_linear": float(sl), "lower95": float(lo), "upper95": float(hi)}))
+            if n in self.at_bound:
+                doc["parameters"][n]["interval_reaches_bound"] = self.at_bound[n]
         doc.update(_finite({"nuisance": self.nuisance, "censoring": self.censored, "off_arc_points": self.off_arc,
                             "space": "laser reading (m)", "starts": self.starts, "runs_test_p": self.runs_p,
                             "model": model, "n_fitted": self.n_params}))
@@ -386,10 +389,16 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                                         jac=prof_jac)
         sig_lin = sig.copy()
         sig = 0.5 * (np.exp(upper) - np.exp(lower))
+        # an interval that runs to the fit's bound: the data bound that parameter from one side only, and
+        # the others' profiles were minimised with it held at that bound (measured: in 15 of 191 seeded
+        # (μ, k, B0) runs B0 ran to its floor, and there μ's and k's 68 % intervals held the truth in 7 %)
+        at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
+                    if lower[i] <= lo[i] or upper[i] >= hi[i]}
     else:
         sig_lin = sig.copy()
         lower, upper = sol.x[:k] - sd[:k], sol.x[:k] + sd[:k]
         lo95, hi95 = sol.x[:k] - 2 * sd[:k], sol.x[:k] + 2 * sd[:k]
+        at_bound = {}
     nuisance = {(f"laser_zero_{j}" if nz > 1 else "laser_zero"): {"value": float(sol.x[k + j]), "sigma": float(sd[k + j]),
                                                                   "units": "m", "prior": None} for j in range(nz)}
     for j, (x_nom, xs) in enumerate(zip(data.distances, data.distance_sigma)):
@@ -424,12 +433,20 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         message = (f"MISFIT: the residuals run in long stretches of one sign (runs test p = {runs_p:.2g}): the "
                    "model misses a systematic effect (a lag, drift, a wrong geometry); the σ below are not to be "
                    "trusted")
+    if at_bound:
+        others = [n for n in free if n not in at_bound]
+        message += ("; ONE-SIDED: the 68 % profile interval of " + ", ".join(
+            f"{n} runs to the fit's {side} bound ({bnds[n][0 if side == 'lower' else 1]:.3g})"
+            for n, side in at_bound.items()) + ": the data bound it from one side only"
+            + (f", and the intervals of {', '.join(others)} end where it reaches that bound (they can miss "
+               "the truth)" if others else "") + "; fix it, or fit fewer parameters")
     return MeasurementFit(list(free), vals, sig, corr, chi2, dof, p, int(data.volts.size), success, message, a_fit,
                           res.failure.voltage, vf_sigma, res.failure_mode, data.observed_failure,
                           lower=np.exp(lower), upper=np.exp(upper), nuisance=nuisance, censored=censored,
                           sigma_linear=sig_lin, lower95=np.exp(lo95), upper95=np.exp(hi95),
                           fitted_reading=m, off_arc=int(np.count_nonzero(off)), starts=len(picks), runs_p=runs_p,
-                          material=material, layers=layers, n_params=int(sol.x.size), viscoelastic=viscoelastic)
+                          material=material, layers=layers, n_params=int(sol.x.size), viscoelastic=viscoelastic,
+                          at_bound=at_bound)
 
 
 def _basins(nodes: list, grid: int, k: int) -> list:

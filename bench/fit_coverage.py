@@ -87,7 +87,7 @@ def one(args) -> dict:
         except FitError as exc:
             return {"seed": seed, "error": str(exc)}
         dt = time.perf_counter() - t
-    out = {"seed": seed, "time": dt, "success": fit.success, "run": res.status}
+    out = {"seed": seed, "time": dt, "success": fit.success, "run": res.status, "at_bound": sorted(fit.at_bound)}
     for n, v, s, lo, hi, sl, lo95, hi95 in zip(fit.names, fit.values, fit.sigmas, fit.lower, fit.upper,
                                                fit.sigma_linear, fit.lower95, fit.upper95):  # (no profile: ±1σ, ±2σ)
         out[n] = (float(v), float(s), float(lo), float(hi), float(sl), float(lo95), float(hi95))
@@ -132,6 +132,13 @@ def main() -> None:
             cp95 = np.mean((lo95 <= truth) & (truth <= hi95))
             line.append(f"{n}: ±1σ {c1:.1%}, ±2σ {c2:.1%}, profile {cp:.1%} / 95 % {cp95:.1%}, pull sd "
                         f"{np.std(pull):.2f}, mean pull {np.mean(pull):+.2f}, >50 % off {far:.1%}")
+            flag = np.array([bool(r.get("at_bound")) for r in good])
+            if flag.any():  # fits that said ONE-SIDED (an interval ran to the fit's bound), and the rest
+                inside = (lo <= truth) & (truth <= hi)
+                line.append(f"  one-sided fits {flag.sum()}: profile {np.mean(inside[flag]):.1%}, ±1σ "
+                            f"{np.mean(np.abs(pull[flag]) <= 1):.1%}; the other {(~flag).sum()}: profile "
+                            f"{np.mean(inside[~flag]):.1%} / 95 % {np.mean(((lo95 <= truth) & (truth <= hi95))[~flag]):.1%}"
+                            f", ±1σ {np.mean(np.abs(pull[~flag]) <= 1):.1%}, ±2σ {np.mean(np.abs(pull[~flag]) <= 2):.1%}")
             sl = np.array([r[n][4] for r in good])
             alt = {"linear σ": sl, "68 % half-width (mean)": 0.5 * (hi - lo),
                    "max(linear, 68 % wider half)": np.maximum(sl, np.maximum(hi - v, v - lo)),

@@ -155,7 +155,8 @@ def main(args: argparse.Namespace) -> int:
                                      f"{visco.relaxation_time} s, held fixed)" if visco else "") + f": {res.message}")
     for n, v, e, lo, hi in zip(res.names, res.values, res.sigmas, res.lower, res.upper):
         k, u = UNITS.get(n, (1.0, ""))
-        print(f"  {n:24s} {v / k:12.5g} ± {e / k:.3g} {u}   (68 % profile interval {lo / k:.5g} to {hi / k:.5g})")
+        edge = f", to the fit's {res.at_bound[n]} bound: one-sided" if n in res.at_bound else ""
+        print(f"  {n:24s} {v / k:12.5g} ± {e / k:.3g} {u}   (68 % profile interval {lo / k:.5g} to {hi / k:.5g}{edge})")
     if len(res.names) > 1:
         print("  correlation: " + np.array2string(res.correlation, precision=3).replace("\n", "\n               "))
     for n, v in res.nuisance.items():

@@ -325,3 +325,22 @@ def test_through_lab_run_a_film_holds_past_its_loss_of_tension_and_breaks_down_w
     assert r.observed_failure == 5750.0 and r.volts.max() == 5500.0
     fit = fit_readings(prior, r, ["shear_modulus"], profile=False)
     assert fit.censored["model_breakdown_mode"] == "EB" and fit.censored["observed_breakdown"] == 5750.0
+
+
+def test_an_interval_that_runs_to_the_fits_bound_is_said_to_be_one_sided(prior_off):
+    """With k's lower bound put half a σ below its estimate, k's 68 % profile interval runs to that bound:
+    the fit says so (message, JSON), names μ's interval as the one cut there, and keeps the bound as the
+    interval's end; without the bound nothing is flagged."""
+    r, prior = measurement_points(prior_off)
+    free = ["shear_modulus", "spring_rate"]
+    plain = fit_readings(prior, r, free)
+    assert plain.at_bound == {} and "ONE-SIDED" not in plain.message
+    assert "interval_reaches_bound" not in plain.to_json_dict()["parameters"]["spring_rate"]
+    k, sk = plain.values[1], plain.sigmas[1]
+    cut = fit_readings(prior, r, free, bounds={"spring_rate": (k - 0.5 * sk, 1e6)})
+    assert cut.at_bound == {"spring_rate": "lower"}
+    assert cut.lower[1] == pytest.approx(k - 0.5 * sk, rel=1e-12)  # the interval ends at the bound
+    assert "ONE-SIDED" in cut.message and "spring_rate runs to the fit's lower bound" in cut.message
+    assert "intervals of shear_modulus end where it reaches that bound" in cut.message
+    doc = cut.to_json_dict()["parameters"]
+    assert doc["spring_rate"]["interval_reaches_bound"] == "lower" and "interval_reaches_bound" not in doc["shear_modulus"]
