@@ -390,8 +390,9 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         sig_lin = sig.copy()
         sig = 0.5 * (np.exp(upper) - np.exp(lower))
         # an interval that runs to the fit's bound: the data bound that parameter from one side only, and
-        # the others' profiles were minimised with it held at that bound (measured: in 15 of 191 seeded
-        # (μ, k, B0) runs B0 ran to its floor, and there μ's and k's 68 % intervals held the truth in 7 %)
+        # the others' profiles were minimised with it held at that bound (measured: in 40 of 191 seeded
+        # (μ, k, B0) runs an interval ran to a bound, mostly B0 to its floor, and there the 68 % intervals
+        # held the truth in 42-50 %; in the other 151, 82 %)
         at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
                     if lower[i] <= lo[i] or upper[i] >= hi[i]}
     else:
