@@ -52,6 +52,8 @@ def ensure(package_dir: Path, env: dict | None = None, probe=writable) -> str:
     env = os.environ if env is None else env
     stamp = source_stamp(package_dir)
     given = env.get("NUMBA_CACHE_DIR")
+    if given and Path(given).name.startswith(PREFIX):  # a folder ensure() chose, inherited by a child process:
+        given = str(Path(given).parent)  # its root (not a folder nested inside it, compiled all over again)
     uid = os.getuid() if hasattr(os, "getuid") else os.getpid()
     roots = [Path(given)] if given else [package_dir / "__pycache__"]
     roots.append(Path(tempfile.gettempdir()) / f"springroll-numba-{uid}")

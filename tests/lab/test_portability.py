@@ -99,6 +99,22 @@ def test_an_edit_to_any_module_gives_the_kernels_a_new_cache(tmp_path):
     assert third.parent == fourth.parent == shared and third != fourth and third.exists()
 
 
+def test_a_child_process_keeps_the_kernel_folder_its_parent_chose(tmp_path):
+    """A process that ran ensure() passes NUMBA_CACHE_DIR (this version's folder) to the processes it
+    starts (lab run from the tests, the benches' workers): they use that folder, not a new one inside it
+    (which they compiled all over again), in the package's __pycache__ and in a given folder alike."""
+    from analysis.numba_cache import ensure
+
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("x = 1\n")
+    for env in ({}, {"NUMBA_CACHE_DIR": str(tmp_path / "shared")}):
+        parent = ensure(pkg, env)
+        child_env = dict(env)  # what a child inherits: NUMBA_CACHE_DIR as the parent set it
+        assert ensure(pkg, child_env) == parent == child_env["NUMBA_CACHE_DIR"]
+        assert not any(Path(parent).iterdir())  # nothing nested inside
+
+
 def test_lab_model_runs_with_an_unusable_numba_cache_dir(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": "/dev/null/not-a-folder"}
     p = subprocess.run([*lab_command(), "model", "--preset", "table1", "--voltages", "1kV"], capture_output=True,
