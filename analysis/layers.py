@@ -149,8 +149,9 @@ def _fill(k, start, m, d, l1, N, c, kappa, l2, Jm, G1, X, W, buf):
 @njit(cache=True, error_model="numpy", inline="always")
 def _layer_sum(k, d, l1, N, c, kappa, l2, Jm, X, W, buf):
     """(Σ weight × term, Σ weight × its derivative) over rule k's nodes, or (k < 0) every layer, LANES nodes
-    at a time. (Written with the rules' sum inside the chunks' loop, in four interleaved partial sums, LLVM
-    left the rules' loop scalar: 3.8x slower at 4 nodes; either alone vectorised.)"""
+    at a time. (With _fill's four loops inside the chunks' loop, summed in four interleaved partial sums,
+    LLVM left the rules' loop scalar: 3.8x slower at 4 nodes. _fill alone, or one loop inside the chunks'
+    loop with those partial sums, vectorised.)"""
     G1 = _G(l1, l2, Jm) if Jm < 1e299 else 1.0
     if k >= 0:
         m = SIZES[k]
