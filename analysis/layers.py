@@ -206,7 +206,7 @@ def force_q(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo):
     return force_b(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, np.empty(2 * LANES))
 
 
-@njit(cache=True, error_model="numpy", inline="always")  # no call: its array arguments cost refcounts
+@njit(cache=True, error_model="numpy", inline="always")  # one site (first_roots' brackets); its force is a call
 def margin(kind, d, l1, u, N, c, kappa, S1, ak, aB, l2, Jm, Ect, X, W, geo, buf):
     """< 0 before the criterion is met. 0 EMI, 1 EB, 2 LT1, 3 LT2 (u = λ1i − λ2p^-1/2)."""
     f, E, df, dE = force_b(d, l1, N, c, kappa, ak, aB, l2, Jm, X, W, geo, buf)
