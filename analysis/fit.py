@@ -213,7 +213,9 @@ def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min, only: int | Non
             edge = lo[i] if sign < 0 else hi[i]
             step = max(sig_log[i], 1e-6) if np.isfinite(sig_log[i]) else 0.1
             a, b = x_best[i], x_best[i] + sign * step
-            fb = excess(b) if (b - edge) * sign < 0 else math.inf
+            if (b - edge) * sign >= 0:  # a first step past the bound (σ in log space is huge for an estimate at
+                b = edge                # zero): the bound itself, not "the interval reaches it" unexamined
+            fb = excess(b)
             k = 0
             while fb < 0 and k < 30:
                 a, b = b, x_best[i] + sign * step * 2 ** (k + 1)

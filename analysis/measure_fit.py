@@ -14,14 +14,15 @@ simulated world draws it; analysis.curve.rupture: electrical breakdown, EMI or t
 first along the curve continued past loss of tension, which wrinkles the film but breaks nothing, and
 which made a kink in the objective where it traded places with breakdown), and a run says only that
 it fell between the top intact level and the level that broke (or above the top intact level, if
-none broke). That probability P is one
-likelihood term a run, as a deviance residual √(−2 ln(P/P_best)) (P_best: the most any failure
-voltage could give the bracket). A level that held above the model's failure voltage is compared
-with the curve continued past it, through breakdown (a strength, which scatters) and loss of
-tension, to where the equilibrium ends, and held there (analysis.curve.intact_angles); so the
-objective stays continuous and has no kink where the model's failure voltage crosses a level. (``censoring="hinge"``,
-the earlier rule: a one-sided penalty for each intact level above the model's failure, the observed
-breakdown unused; kept so the two can be measured side by side.)
+none broke). That probability P is one likelihood term a run, as a deviance residual
+±√(−2 ln(P/P_best)) (P_best: the most any failure voltage could give the bracket; the sign that of
+the model's failure voltage less the likeliest one). A level that held above the model's failure
+voltage is compared with the curve continued past it, through breakdown (a strength, which
+scatters) and loss of tension, to where the equilibrium ends, and held there
+(analysis.curve.intact_angles); so the objective stays continuous and has no kink where the model's
+failure voltage crosses a level. (``censoring="hinge"``, the earlier rule: a one-sided penalty for
+each intact level above the model's failure, the observed breakdown unused; kept so the two can be
+measured side by side.)
 
 Global before local: a grid over the free parameters in log space (±1.3 decades about the start,
 the zero solved in closed form at each node), then least squares from each basin's lowest node
@@ -48,6 +49,9 @@ from .geometry import deflection
 HINGE = 0.03  # relative voltage scale of the censoring penalty: breakdown scatters by a few % about the model
 GRID_SPAN = 1.3  # decades either side of the start
 MISFIT_P = 1e-3
+DEGENERATE = 1e-7  # smallest/largest singular value of the unit-column Jacobian below which the fit is refused:
+# measured, well-posed fits ~2e-5 ((μ, k, B0) with B0 at its floor included), μ, ε, k and B0 together 1.5e-8
+# (the angles see μ/ε, k/μ and B0/μ; only the breakdown tells μ from ε), and adding Ec 3e-20
 PICKS = 6  # at most this many grid nodes polished by least squares: one per basin (see _basins)
 
 
@@ -122,6 +126,7 @@ class _Model:
         self.run = np.zeros(self.V.size, dtype=int) if data.run is None else np.asarray(data.run, int)
         self.n_zero = int(self.run.max()) + 1 if self.run.size else 1
         self._angles: dict[bytes, tuple] = {}  # the physics at recent parameters (see _physics)
+        self._best: dict[tuple, tuple] = {}  # each bracket's likeliest failure voltage (see _likeliest)
 
     def actuator(self, logp: np.ndarray) -> Actuator:
         return self.base.with_(**{n: float(np.exp(x)) for n, x in zip(self.free, logp)})
@@ -168,36 +173,45 @@ class _Model:
     def _interval(self, vf: float) -> np.ndarray:
         """The breakdown, drawn about ``vf`` (where the film gives way) with a 3 % σ, fell between each run's
         top intact level and the level that broke (or above the top intact level, if none broke): one
-        deviance residual per run, √(−2 ln(P/P_best)), so that the sum of squares is the censored
-        likelihood's up to a constant that does not depend on the parameters."""
+        deviance residual per run, ±√(−2 ln(P/P_best)), so that the sum of squares is the censored
+        likelihood's up to a constant that does not depend on the parameters.
+
+        A bracket's residual carries the sign of vf − v* (v*: the failure voltage that makes the bracket
+        likeliest, P_best = P(v*)), as a GLM's deviance residual carries sign(y − μ). Unsigned, it had a
+        kink at its zero, where a fit ends: the forward differences there straddled it, gave a column of
+        ~0, and the linearised covariance lost the breakdown (Ec fitted beside μ and ε: σ 3e4 times Ec).
+        A run that never broke (survival only) is monotone in vf and stays positive."""
         from scipy.special import log_ndtr
 
         out = np.zeros(self.n_zero)
-        s = HINGE * max(vf, 1.0)
+        if not math.isfinite(vf):
+            return out
         for j in range(self.n_zero):
             v = self.V[(self.run == j) & (self.V > 0)]
-            if v.size == 0 or not math.isfinite(vf):
+            if v.size == 0:
                 continue
             top = float(v.max())
-            a = (top - vf) / s
             hi = self.d.observed_failure if self.n_zero == 1 else None  # several runs: survival only (coarser)
             if hi is not None and hi <= top:
                 hi = None  # no bracket (it broke on the way down): what the run says is that it held to its top
             if hi is None:
-                logp = float(log_ndtr(-a))
-            else:
-                b = (hi - vf) / s
-                if a > 0:  # both bounds above vf: the upper tails, so the difference does not cancel
-                    la, lb = float(log_ndtr(-a)), float(log_ndtr(-b))
-                else:
-                    la, lb = float(log_ndtr(b)), float(log_ndtr(a))
-                logp = la + math.log1p(-math.exp(min(lb - la, 0.0))) if lb < la else -1e3
-                # as a deviance: against the best any failure voltage could do for this bracket, so that a
-                # narrow bracket (a continuous ramp's one sample step) adds no constant to χ²
-                half = (hi - top) / (HINGE * (hi + top))
-                logp -= math.log(max(math.erf(half / math.sqrt(2.0)), 1e-300))
-            out[j] = math.sqrt(max(-2.0 * logp, 0.0))
+                out[j] = math.sqrt(max(-2.0 * float(log_ndtr(-(top - vf) / (HINGE * max(vf, 1.0)))), 0.0))
+                continue
+            v_best, lp_best = self._likeliest(top, hi)
+            dev = max(-2.0 * (_log_bracket(vf, top, hi) - lp_best), 0.0)
+            out[j] = math.copysign(math.sqrt(dev), vf - v_best)
         return out
+
+    def _likeliest(self, top: float, hi: float) -> tuple[float, float]:
+        """(v*, ln P(v*)): the failure voltage that makes the bracket (top, hi] likeliest, and that
+        probability (σ ∝ vf, so v* sits a little off the bracket's middle); kept per bracket."""
+        key = (top, hi)
+        hit = self._best.get(key)
+        if hit is None:
+            sol = optimize.minimize_scalar(lambda x: -_log_bracket(x, top, hi), bounds=(top, hi), method="bounded",
+                                           options={"xatol": 1e-10 * hi})
+            hit = self._best[key] = (float(sol.x), -float(sol.fun))
+        return hit
 
     def residuals(self, p: np.ndarray) -> np.ndarray:
         try:
@@ -339,13 +353,20 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                                  xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200 * best.x.size)
     if sol.cost > best.cost:
         sol = best
+    # degeneracy is collinearity, not scale: each column to unit length first. A parameter whose estimate
+    # sits at zero has a vanishing column in log space (∂r/∂ln B0 = B0 ∂r/∂B0), which made the raw condition
+    # number ~1e10 and refused 31 of 600 seeded (μ, k, B0) runs whose B0 ran to its floor: the tail of the
+    # estimates where the truth is missed, so the coverage of the rest was inflated (68 % intervals 74 %)
     J = sol.jac
-    sv = np.linalg.svd(J, compute_uv=False)
-    if sv[-1] <= 1e-9 * sv[0]:
+    norm = np.linalg.norm(J, axis=0)
+    norm = np.where(norm > 0, norm, 1.0)
+    Jn = J / norm
+    sv = np.linalg.svd(Jn, compute_uv=False)
+    if sv[-1] <= DEGENERATE * sv[0]:
         raise FitError(f"the data cannot separate {', '.join(free)} (with the laser's zero and spot distances "
                        f"beside them): the Jacobian at the solution is singular (condition number "
-                       f"{sv[0] / max(sv[-1], 1e-300):.2g}); fix one of them")
-    cov = np.linalg.inv(J.T @ J)
+                       f"{sv[0] / max(sv[-1], 1e-300):.2g}, its columns scaled to unit length); fix one of them")
+    cov = np.linalg.inv(Jn.T @ Jn) / np.outer(norm, norm)
     k = len(free)
     vals = np.exp(sol.x[:k])
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
@@ -379,27 +400,28 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         lower, upper = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                           x_scale=xs, progress=progress, diff_step=ds_profile,
                                           jac=prof_jac)
-        # σ is the 68 % profile interval's half-width (Δχ² = 1: the linearised σ where the likelihood is
-        # quadratic). Where the model's breakdown meets the top intact level it is far from quadratic,
-        # and the linearised σ alone under-covered (200 seeded (μ, k) runs: ±1σ 63.5 %, pull sd 2.9). The
-        # wider half as a floor over it held (μ, k) (68.5 % / 97.5 %) but over-covered (μ, k, B0), whose
-        # estimates run along a valley (±1σ 74-76 %); the half-width is on target for both (README, fits).
+        # σ is the larger of the linearised σ and the 68 % profile interval's wider half (Δχ² = 1: the two
+        # agree where the likelihood is quadratic; the wider half guards a likelihood that is not, the
+        # linearised σ an interval cut short by a bound). Measured over 200 seeded runs a case, every case
+        # on target (README, fits). The half-width alone (the rule before) fell to ±2σ 88 % for (μ, k, B0)
+        # once the fits whose B0 ran to its floor were no longer refused: their intervals end at the floor.
         lo95, hi95 = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                         x_scale=xs, rise=4.0, diff_step=ds_profile,
                                         jac=prof_jac)
         sig_lin = sig.copy()
-        sig = 0.5 * (np.exp(upper) - np.exp(lower))
+        sig = np.maximum(sig_lin, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
         # an interval that runs to the fit's bound: the data bound that parameter from one side only, and
         # the others' profiles were minimised with it held at that bound (measured: in 40 of 191 seeded
         # (μ, k, B0) runs an interval ran to a bound, mostly B0 to its floor, and there the 68 % intervals
         # held the truth in 42-50 %; in the other 151, 82 %)
         at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
                     if lower[i] <= lo[i] or upper[i] >= hi[i]}
-    else:
+    else:  # the linearised intervals, cut at the fit's bounds (an estimate at zero has an enormous σ in log space)
         sig_lin = sig.copy()
-        lower, upper = sol.x[:k] - sd[:k], sol.x[:k] + sd[:k]
-        lo95, hi95 = sol.x[:k] - 2 * sd[:k], sol.x[:k] + 2 * sd[:k]
-        at_bound = {}
+        lower, upper = np.maximum(sol.x[:k] - sd[:k], lo[:k]), np.minimum(sol.x[:k] + sd[:k], hi[:k])
+        lo95, hi95 = np.maximum(sol.x[:k] - 2 * sd[:k], lo[:k]), np.minimum(sol.x[:k] + 2 * sd[:k], hi[:k])
+        at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
+                    if lower[i] <= lo[i] or upper[i] >= hi[i]}
     nuisance = {(f"laser_zero_{j}" if nz > 1 else "laser_zero"): {"value": float(sol.x[k + j]), "sigma": float(sd[k + j]),
                                                                   "units": "m", "prior": None} for j in range(nz)}
     for j, (x_nom, xs) in enumerate(zip(data.distances, data.distance_sigma)):
@@ -436,7 +458,7 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                    "trusted")
     if at_bound:
         others = [n for n in free if n not in at_bound]
-        message += ("; ONE-SIDED: the 68 % profile interval of " + ", ".join(
+        message += (f"; ONE-SIDED: the 68 % {'profile' if profile else 'linearised'} interval of " + ", ".join(
             f"{n} runs to the fit's {side} bound ({bnds[n][0 if side == 'lower' else 1]:.3g})"
             for n, side in at_bound.items()) + ": the data bound it from one side only"
             + (f", and the intervals of {', '.join(others)} end where it reaches that bound (they can miss "
@@ -448,6 +470,20 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
                           fitted_reading=m, off_arc=int(np.count_nonzero(off)), starts=len(picks), runs_p=runs_p,
                           material=material, layers=layers, n_params=int(sol.x.size), viscoelastic=viscoelastic,
                           at_bound=at_bound)
+
+
+def _log_bracket(vf: float, top: float, hi: float) -> float:
+    """ln P(top < breakdown ≤ hi) for a breakdown drawn about ``vf`` with a HINGE relative σ, computed in
+    the tail that does not cancel."""
+    from scipy.special import log_ndtr
+
+    s = HINGE * max(vf, 1.0)
+    a, b = (top - vf) / s, (hi - vf) / s
+    if a > 0:  # both bounds above vf: the upper tails
+        la, lb = float(log_ndtr(-a)), float(log_ndtr(-b))
+    else:
+        la, lb = float(log_ndtr(b)), float(log_ndtr(a))
+    return la + math.log1p(-math.exp(min(lb - la, 0.0))) if lb < la else -1e3
 
 
 def _basins(nodes: list, grid: int, k: int) -> list:

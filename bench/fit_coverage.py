@@ -97,6 +97,7 @@ def one(args) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=200)
+    ap.add_argument("--first-seed", type=int, default=1, help="seeds run from this one (more seeds, new draws)")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--censoring", default="interval", choices=["interval", "hinge"],
@@ -107,12 +108,12 @@ def main() -> None:
     args = ap.parse_args()
     dump = {}
     print(f"machine: {platform.node()} {platform.machine()}, python {platform.python_version()}; "
-          f"{args.seeds} seeds per case; censoring {args.censoring}; truth μ = 15 kPa, k = {TRUTH['spring_rate']:.4g} N/m, "
+          f"{args.seeds} seeds per case (from {args.first_seed}); censoring {args.censoring}; truth μ = 15 kPa, k = {TRUTH['spring_rate']:.4g} N/m, "
           f"B0 = {TRUTH['spring_bending_stiffness']:.3g} N·m²")
     for case in args.cases.split(","):
         with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as ex:
             rows = list(ex.map(one, [(s, case, args.censoring, not args.no_profile)
-                                    for s in range(1, args.seeds + 1)]))
+                                    for s in range(args.first_seed, args.first_seed + args.seeds)]))
         dump[case] = rows
         errors = [r for r in rows if "error" in r]
         good = [r for r in rows if "error" not in r]

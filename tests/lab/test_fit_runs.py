@@ -72,8 +72,9 @@ def test_a_prior_2_4x_off_fits_back_to_the_truth(prior_off, tmp_path):
     mu, k = doc["parameters"]["shear_modulus"], doc["parameters"]["spring_rate"]
     assert abs(mu["value"] - 15e3) < 3 * mu["sigma"] and abs(k["value"] - TRUE.k) < 3 * k["sigma"]
     assert mu["lower95"] < mu["lower"] < mu["value"] < mu["upper"] < mu["upper95"]  # the 68 % and 95 % profiles
-    assert mu["sigma_linear"] > 0  # the Jacobian's σ, reported beside; the stated one is the profile's half-width
-    assert mu["sigma"] == pytest.approx(0.5 * (mu["upper"] - mu["lower"]), rel=1e-12)
+    assert mu["sigma_linear"] > 0  # the Jacobian's σ, reported beside; the stated one is the larger of it and
+    wider = max(mu["upper"] - mu["value"], mu["value"] - mu["lower"])  # the 68 % profile interval's wider half
+    assert mu["sigma"] == pytest.approx(max(mu["sigma_linear"], wider), rel=1e-12)
     assert doc["censoring"]["method"] == "interval"
     nz = doc["nuisance"]
     assert {"laser_zero", "spot_distance_0", "spot_distance_1", "active_length"} <= set(nz)
@@ -344,3 +345,33 @@ def test_an_interval_that_runs_to_the_fits_bound_is_said_to_be_one_sided(prior_o
     assert "intervals of shear_modulus end where it reaches that bound" in cut.message
     doc = cut.to_json_dict()["parameters"]
     assert doc["spring_rate"]["interval_reaches_bound"] == "lower" and "interval_reaches_bound" not in doc["shear_modulus"]
+
+
+def test_a_spring_that_barely_resists_bending_fits_to_b0s_floor_and_is_not_refused(tmp_path):
+    """A world whose spring has B0 = 1e-7 N·m² (1/36,000 of the prior's): B0's estimate runs to zero, where
+    its column in log space vanishes. The fit was refused as degenerate there (31 of 600 seeded (μ, k, B0)
+    runs, the tail where the truth is missed); now it reports B0 at its floor with a one-sided interval that
+    holds the truth, and μ and k from the same fit."""
+    text = bench(seed=5, nominal_mu=15e3).replace("[sim.truth]\n", "[sim.truth]\nspring_bending_stiffness = 1e-7\n")
+    r, prior = measurement_points(make_run(tmp_path, text))
+    free = ["shear_modulus", "spring_rate", "spring_bending_stiffness"]
+    fit = fit_readings(prior, r, free)
+    assert fit.at_bound == {"spring_bending_stiffness": "lower"} and "ONE-SIDED" in fit.message
+    assert fit.lower[2] == pytest.approx(1e-9) and 1e-7 < fit.upper[2] < 0.5 * prior.B0  # bounded above (σ ~2e-3), not by 10
+    assert fit.values[2] < fit.upper[2] < fit.upper95[2] < 10.0
+    for i, truth in ((0, 15e3), (1, TRUE.k)):
+        assert fit.lower95[i] <= truth <= fit.upper95[i]
+    quick = fit_readings(prior, r, free, profile=False)  # the linearised σ: finite in linear units
+    assert quick.at_bound == {"spring_bending_stiffness": "lower"} and 0 < quick.sigmas[2] < prior.B0
+
+
+def test_a_breakdown_bracket_reaches_the_linearised_covariance(prior_off):
+    """The breakdown's residual is signed (the model's failure voltage less the bracket's likeliest), so its
+    finite differences at the fit do not straddle a kink: Ec fitted beside μ and ε has a σ of a few %, as the
+    profile says, where the unsigned residual gave a column of ~0 and a σ of 3e4 times Ec."""
+    r, prior = measurement_points(prior_off)
+    fit = fit_readings(prior, r, ["shear_modulus", "relative_permittivity", "breakdown_field"], profile=False)
+    ec, s = fit.values[2], fit.sigmas[2]
+    assert 0.01 * ec < s < 0.2 * ec
+    prof = fit_readings(prior, r, ["breakdown_field"], profile=True)
+    assert prof.sigma_linear[0] == pytest.approx(prof.sigmas[0], rel=0.3)  # the Jacobian's σ and the profile's
