@@ -166,8 +166,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"  nuisance {n:15s} {v['value'] * 1e3:.5g} mm{sig}{prior_s}")
     if {"spring_rate", "spring_bending_stiffness"} <= set(res.names):
         print("  note: k and B0 are one spring's; freed apart, one bending ramp barely tells them from μ "
-              "(measured: ±1σ over-covers, a third of B0 values >50 % off). Fitted as one spring, "
-              "--free shear_modulus,spring_modulus (k and B0 from the coil formulas), it meets its coverage.")
+              "(measured: the σ hold their coverage, but a third of B0 values are >50 % off, μ ±30 %, and a "
+              "quarter of B0's 68 % intervals reach zero). Fitted as one spring, --free shear_modulus,spring_modulus "
+              "(k and B0 from the coil formulas), μ comes to ±2-8 % and E to ±1-3 %.")
     given = [n for n in ("spring_rate", "spring_bending_stiffness")
              if getattr(res.actuator, n) is not None and n not in res.names]
     if "spring_modulus" in res.names and given:
