@@ -411,9 +411,9 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         sig_lin = sig.copy()
         sig = np.maximum(sig_lin, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
         # an interval that runs to the fit's bound: the data bound that parameter from one side only, and
-        # the others' profiles were minimised with it held at that bound (measured: in 40 of 191 seeded
-        # (μ, k, B0) runs an interval ran to a bound, mostly B0 to its floor, and there the 68 % intervals
-        # held the truth in 42-50 %; in the other 151, 82 %)
+        # the others' profiles were minimised with it held at that bound (measured: in 49 of 200 seeded
+        # (μ, k, B0) runs B0's interval ran to its floor, and there the 68 % intervals held the truth in
+        # 35-39 %; in the other 151, 82 %; together 70-72 %)
         at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
                     if lower[i] <= lo[i] or upper[i] >= hi[i]}
     else:  # the linearised intervals, cut at the fit's bounds (an estimate at zero has an enormous σ in log space)
