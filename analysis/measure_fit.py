@@ -393,6 +393,7 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         except InputError:  # an infeasible parameter set (an ActuatorError, a Gent limit below the prestretch)
             grad[i] = math.nan
     vf_sigma = float(np.sqrt(max(grad @ cov @ grad, 0.0)))
+    sig_lin = sig.copy()
     if profile:
         def prof_jac(x: np.ndarray) -> np.ndarray:
             return model.jacobian(x, ds_profile, hi)
@@ -408,20 +409,16 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         lo95, hi95 = _profile_intervals(model.residuals, sol.x, lo, hi, sd, float(np.sum(sol.fun**2)), only=k,
                                         x_scale=xs, rise=4.0, diff_step=ds_profile,
                                         jac=prof_jac)
-        sig_lin = sig.copy()
         sig = np.maximum(sig_lin, np.maximum(np.exp(upper) - vals, vals - np.exp(lower)))
-        # an interval that runs to the fit's bound: the data bound that parameter from one side only, and
-        # the others' profiles were minimised with it held at that bound (measured: in 49 of 200 seeded
-        # (μ, k, B0) runs B0's interval ran to its floor, and there the 68 % intervals held the truth in
-        # 35-39 %; in the other 151, 82 %; together 70-72 %)
-        at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
-                    if lower[i] <= lo[i] or upper[i] >= hi[i]}
     else:  # the linearised intervals, cut at the fit's bounds (an estimate at zero has an enormous σ in log space)
-        sig_lin = sig.copy()
         lower, upper = np.maximum(sol.x[:k] - sd[:k], lo[:k]), np.minimum(sol.x[:k] + sd[:k], hi[:k])
         lo95, hi95 = np.maximum(sol.x[:k] - 2 * sd[:k], lo[:k]), np.minimum(sol.x[:k] + 2 * sd[:k], hi[:k])
-        at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
-                    if lower[i] <= lo[i] or upper[i] >= hi[i]}
+    # an interval that runs to the fit's bound: the data bound that parameter from one side only, and the
+    # others' profiles were minimised with it held at that bound (measured: in 49 of 200 seeded (μ, k, B0)
+    # runs B0's interval ran to its floor, and there the 68 % intervals held the truth in 35-39 %; in the
+    # other 151, 82 %; together 70-72 %)
+    at_bound = {n: ("lower" if lower[i] <= lo[i] else "upper") for i, n in enumerate(free)
+                if lower[i] <= lo[i] or upper[i] >= hi[i]}
     nuisance = {(f"laser_zero_{j}" if nz > 1 else "laser_zero"): {"value": float(sol.x[k + j]), "sigma": float(sd[k + j]),
                                                                   "units": "m", "prior": None} for j in range(nz)}
     for j, (x_nom, xs) in enumerate(zip(data.distances, data.distance_sigma)):
