@@ -24,6 +24,7 @@ on only once armed, resting at their start level.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -31,6 +32,27 @@ import numpy as np
 
 from .errors import DeviceError, GarbledReply, InstrumentError, SafetyError
 from .visa import visa_call
+
+PIECE_POINTS = 4000  # points of a level's piece (its arbitrary waveform)
+PIECE_EDGE = 0.02  # s a piece takes to rise from 0 V to its level, and to fall back
+
+
+@functools.lru_cache(maxsize=8)
+def piece_shape(seconds: float) -> np.ndarray:
+    """A piece's waveform over its level: 0, a linear rise over PIECE_EDGE, 1, the fall, 0 (steps of
+    ``seconds / PIECE_POINTS``). The edges keep a film's charging current far below the step's."""
+    r = int(min(PIECE_POINTS // 8, max(1, round(PIECE_EDGE / (seconds / PIECE_POINTS)))))
+    w = np.ones(PIECE_POINTS)
+    w[1:r + 1] = np.arange(1, r + 1) / r
+    w[-r - 1:-1] = np.arange(r, 0, -1) / r
+    w[0] = w[-1] = 0.0
+    return w
+
+
+def piece_fraction(tau: float, seconds: float) -> float:
+    """The fraction of its level a piece commands ``tau`` seconds after its trigger (0 once it ended)."""
+    k = int(tau * PIECE_POINTS / seconds)
+    return float(piece_shape(seconds)[k]) if 0 <= k < PIECE_POINTS else 0.0
 
 
 @dataclass(frozen=True)
@@ -232,9 +254,33 @@ class FunctionGenerator:
         self.burst(1)
         self.check_errors("upload_arb")
 
+    def hold_piece(self, volts: float, seconds: float) -> None:
+        """Load a level as a finite piece: an arbitrary waveform that rises from 0 V to ``volts`` over
+        :data:`PIECE_EDGE`, holds it and falls back to 0 V by ``seconds``, armed as one bus-triggered
+        burst (the output off; :meth:`retrigger` plays it). Nobody triggering it again, it ends at
+        0 V by itself: a dead host costs one piece."""
+        if not seconds > 0:
+            raise SafetyError(f"generator: a piece of {seconds!r} s")
+        self.upload_arb("PIECE", float(volts) * piece_shape(seconds), PIECE_POINTS / seconds)
+
+    def set_piece_level(self, volts: float) -> None:
+        """Move a loaded piece's level (its 0 V ends stay): the high (or, inverting, low) edge alone."""
+        self._check_level(volts)
+        if self._function != "ARB":
+            raise SafetyError("generator: no piece is loaded")
+        s = self.dialect.src(self.channel)
+        self.write(f"{s}VOLT:{'HIGH' if volts >= 0 else 'LOW'} {volts:.17g}")
+
     def trigger(self) -> None:
         self.write("*TRG")
         self.sync()
+
+    def retrigger(self) -> None:
+        """Play the armed burst again (a piece that has ended). The error query after ``*TRG`` returns
+        once the trigger has executed (commands run in order), not when the burst ends, as ``*OPC?``
+        may (the 33120A guide says it waits for the burst)."""
+        self.write("*TRG")
+        self.check_errors("trigger")
 
     def output(self, on: bool) -> None:
         """Switch the output relay. Turning it on is refused until prepare() has verified the load."""

@@ -7,7 +7,10 @@ import socket
 from .errors import InstrumentLost, InstrumentTimeout
 
 
-def open_resource(address: str, backend: str = "@py", timeout_ms: int = 2000, rm=None):
+VISA_TIMEOUT = 2.0  # s an instrument may take to answer a query
+
+
+def open_resource(address: str, backend: str = "@py", timeout_ms: int = int(VISA_TIMEOUT * 1000), rm=None):
     """Open a VISA resource with newline termination; raw SCPI sockets get TCP_NODELAY.
 
     ``rm``: an open ResourceManager to reuse (the watchdog keeps one ready).

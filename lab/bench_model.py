@@ -43,6 +43,10 @@ class GeneratorSource(Table):
     channel: Annotated[int, Field(ge=1, le=2)] = 1
     load: str = "INF"  # must be high impedance; checked with the protocol, by name
     visa_library: Name = "@py"  # pyvisa backend: "@py" (pyvisa-py), "@ivi" (NI-VISA, Keysight IO), or a path
+    # s: the longest the output may stay energised if the host dies. Every level is played as finite
+    # pieces of this length that end at 0 V (re-armed by the run), and on a hardware bench no waveform
+    # may last longer
+    max_unattended: Annotated[float, Field(ge=0.5, le=600.0, allow_inf_nan=False)] = 5.0
     arb_max_points: ClassVar[int | None] = ARB_MAX_POINTS  # one arbitrary waveform's memory
 
     def problems(self, amp: "Amplifier", hardware: bool) -> list[str]:

@@ -11,6 +11,7 @@ from pydantic import ValidationError
 
 from analysis.errors import InputError
 from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping, check_input, load_actuator
+from drivers.function_generator import PIECE_EDGE
 from drivers.sim.faults import Faults
 from drivers.trek import TrekSpec
 from protocols.plan import ARB_MAX_POINTS, plan_samples, stretches
@@ -68,6 +69,8 @@ class BenchConfig:
             laser_rate=(0.8 * baud / 150.0) if baud else None, laser_full_scale=self.laser.get("full_scale"),
             acquisition_rate=self.acquisition["rate"] if self.acquisition else None,
             measured_length=self.specimen.get("active_length"),
+            max_unattended=self.source.get("max_unattended") if self.kind == "hardware" else None,
+            piece_edge=PIECE_EDGE if self.source["kind"] == "generator" else None,
             actuator=self.actuator, amplifier=self.amplifier)
 
 

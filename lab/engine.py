@@ -40,7 +40,8 @@ INTERLOCK_PERIOD = 0.05  # s: the longest the engine sleeps between ticks (inter
 SOURCE_CHECK_PERIOD = 1.0  # s between error-queue and link checks while a waveform plays
 LATE = 0.25  # s behind the planned sample time that is worth an event
 TERMINATING = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGUSR1", "SIGUSR2",
-                                                  "SIGALRM", "SIGBREAK") if hasattr(signal, n))
+                                                  "SIGALRM", "SIGBREAK", "SIGTSTP") if hasattr(signal, n))
+# SIGTSTP (Ctrl-Z) too: a run cannot be paused with high voltage on, so it ends safe and is stamped
 PROMPT = Segment("level", 0.0, np.empty(0), "operator prompt at 0 V", 0.0)
 
 
@@ -152,12 +153,10 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
     stop = protocol.stop
     monitor = InterlockMonitor(stop)
     t0 = clock.now()
+    listeners = list(subscribers)
 
     def note(message: str) -> None:
-        t = clock.now() - t0
-        recorder.event(t, message)
-        for s in subscribers:
-            s.on_event(t, message)
+        note_at(message, None)
 
     def wait_until(t_end: float, seg: Segment, command: Callable[[float], float], changed: float,
                    record: Callable[[], object] | None = None) -> None:
@@ -170,18 +169,25 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
             now = clock.now()
             if now >= t_end:
                 return
+            deadline = rig.next_deadline()  # a level's piece to re-arm as soon as it has ended
+            nap = min(t_end - now, INTERLOCK_PERIOD, math.inf if deadline is None else max(0.0, deadline - now))
             with sig.interruptible():
-                clock.sleep(min(t_end - now, INTERLOCK_PERIOD))
+                clock.sleep(nap)
             sig.check()
+            rig.heartbeat()  # a piece that has just ended is re-armed before the monitors are judged
             if rig.has_monitors:
                 vm, im = rig.read_monitors()
                 t = clock.now() - t0
                 try:
-                    monitor.check_monitors(seg, float(command(t)), vm, im, t - changed)
+                    monitor.check_monitors(seg, float(command(t)), vm, im, since(t, changed))
                 except Interlock:
                     if record is not None:
                         record()
                     raise
+
+    def since(t: float, changed: float) -> float:
+        """Seconds since the output last changed: by the plan, or by the source re-arming a piece."""
+        return t - max(changed, rig.source_changed_at() - t0)
 
     def ask_operator(seg: Segment) -> None:
         """The operator moves the spot, with the output at 0 V; monitored where the bench can, timed out."""
@@ -199,8 +205,17 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
     def note_at(message: str, t: float | None) -> None:
         t = clock.now() - t0 if t is None else t
         recorder.event(t, message)
-        for s in subscribers:
-            s.on_event(t, message)
+        tell(lambda s: s.on_event(t, message))
+
+    def tell(call: Callable[[Subscriber], object]) -> None:
+        """Each subscriber, the file first: one that fails (a closed terminal, a gone pipe) is dropped
+        with an event, never the run."""
+        for s in list(listeners):
+            try:
+                call(s)
+            except Exception as exc:  # noqa: BLE001 - a display is never a reason to lose a run
+                listeners.remove(s)
+                recorder.event(clock.now() - t0, f"subscriber {type(s).__name__} dropped: {type(exc).__name__}: {exc}")
 
     stopped_on_laser = False
     try:
@@ -232,8 +247,9 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
             monitor.new_segment()
             seg_start = t_seg
 
-            def command(t: float, seg=seg, seg_start=seg_start) -> float:
-                return float(seg.command(t - seg_start))
+            def command(t: float, seg=seg, seg_start=seg_start) -> float:  # at run time t, read now
+                v = float(seg.command(t - seg_start))
+                return v * rig.level_fraction() if seg.kind == "level" else v  # a piece's edges
             def take(i=i, command=command, distance=distance, planned=math.nan):
                 r = rig.read()
                 t = clock.now() - t0
@@ -243,8 +259,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                               displacement=r.laser.value if r.laser.ok else math.nan,
                               laser_distance=distance, laser_state=LASER_STATE_CODES[r.laser.state.value], segment=i)
                 recorder.append(**sample)
-                for s in subscribers:
-                    s.on_sample(sample)
+                tell(lambda s: s.on_sample(sample))
                 return t, cmd, r
             next_check = started + SOURCE_CHECK_PERIOD
             late_noted = False
@@ -261,7 +276,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                     late_noted = True
                     note(f"sampling behind the plan by {clock.now() - due:.3g} s in segment {i}")
                 t, cmd, r = take(planned=t_seg + ts)
-                monitor.check(seg, cmd, r, t - started)
+                monitor.check(seg, cmd, r, since(t, started))
                 if seg.kind != "level" and t >= next_check:
                     rig.check_source()
                     next_check = t + SOURCE_CHECK_PERIOD
@@ -285,7 +300,10 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
             if failures:
                 status = "failed"
                 reason += "; SAFE STATE NOT CONFIRMED: " + "; ".join(failures)
-            note(f"safe state: {'confirmed' if not failures else 'NOT confirmed'}")
-            recorder.close(status, reason, kind)
+            said = f"safe state: {'confirmed' if not failures else 'NOT confirmed'}"
+            t_end = clock.now() - t0
+            recorder.event(t_end, said)
+            recorder.close(status, reason, kind)  # the ending is on disk before anyone is told
+            tell(lambda s: s.on_event(t_end, said))
         sig.restore()
     return RunResult(status, reason, recorder.count, recorder.peak_command, failures, kind)

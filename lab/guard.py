@@ -30,7 +30,7 @@ BOOT = ("import sys; sys.path.insert(0, sys.argv[1]); import lab.watchdog as w; 
 BEAT = 0.05  # s between heartbeats
 TIMEOUT = 0.4  # s without a heartbeat before the watchdog trips
 ACK_TIMEOUT = 1.0  # s of beats without an answer before the run gives the watchdog up
-WINDOW = 30.0  # s the watchdog keeps retrying the safe state
+WINDOW = 30.0  # s of fast retries of the safe state (slow ones follow until it is confirmed)
 START_TIMEOUT = 30.0  # s for the watchdog to import, test the source and say ready
 
 
@@ -42,7 +42,8 @@ class Guard:
     def __init__(self, source: dict, log_path: str | Path | None = None, *, timeout: float = TIMEOUT,
                  window: float = WINDOW, pass_fds: tuple[int, ...] = ()):
         spec = {"source": source, "run_pid": os.getpid(), "timeout": timeout, "window": window,
-                "log": str(log_path) if log_path else None}
+                "log": str(log_path) if log_path else None,
+                "lock_fds": list(pass_fds) if os.name == "posix" else []}
         self.log_path = log_path
         self.lost: str | None = None
         self._released = False

@@ -45,6 +45,8 @@ class BenchLimits:
     amplifier: TrekSpec  # the current policy: drivers.trek.TrekAmplifier.check_waveform
     acquisition_rate: float | None = None  # S/s of a hardware-clocked acquisition (None: the laser is polled)
     measured_length: float | None = None  # m: the actuator's active length as measured ([specimen])
+    max_unattended: float | None = None  # s a hardware-timed segment may outlive a dead host (None: no bound)
+    piece_edge: float | None = None  # s each level's pieces take to rise from 0 V and fall back (None: no pieces)
 
 
 def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tuple[list[Segment], list[str]]:
@@ -84,6 +86,10 @@ def validate(p: Protocol, limits: BenchLimits, source: str = "protocol") -> tupl
         problems.append("ramp.mode: \"continuous\" needs arbitrary waveforms, which this bench's source does not "
                         "support (use a staircase)")
     for s in segs:
+        if s.kind != "level" and limits.max_unattended is not None and s.duration > limits.max_unattended + 1e-9:
+            problems.append(f"{s.label}: a {s.duration:.4g} s hardware-timed waveform would play on to its end if "
+                            f"the host died, longer than the bench's source.max_unattended {limits.max_unattended:g} s "
+                            "(raise it to accept that, or use shorter segments)")
         if s.kind == "waveform" and s.wave.size > ARB_MAX_POINTS:
             problems.append(f"{s.label}: {s.wave.size} points exceed {ARB_MAX_POINTS}")
         if s.kind == "sine" and s.ramp > 0 and limits.arb_max_points is not None:
@@ -125,6 +131,10 @@ def _check_currents(segs: list[Segment], c: float, limits: BenchLimits, problems
             if dq > limits.peak_current * 1e-3:
                 problems.append(f"{s.label}: a {abs(s.level - prev):g} V step into {c * 1e9:.3g} nF needs "
                                 f"{dq * 1e6:.3g} µC, more than {limits.peak_current * 1e3:g} mA can give in 1 ms")
+            if limits.piece_edge and c * abs(s.level) / limits.piece_edge > limits.dc_current:
+                problems.append(f"{s.label}: the level's pieces rise from 0 V in {limits.piece_edge * 1e3:g} ms, "
+                                f"{c * abs(s.level) / limits.piece_edge * 1e3:.3g} mA into {c * 1e9:.3g} nF, more than "
+                                f"the amplifier's {limits.dc_current * 1e3:g} mA DC rating")
             prev = s.level
             continue
         if s.kind == "waveform":

@@ -27,18 +27,21 @@ from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
 from drivers.scpi_meter import ScpiMonitors
 from drivers.serial_ports import open_port
 from drivers.trek import TrekAmplifier
-from drivers.visa import open_resource
+from drivers.visa import VISA_TIMEOUT, open_resource
 from protocols.plan import Segment
 
 from .acquisition import ClockedAcquisition
 from .config import BenchConfig
 from .guard import Guard
-from .locks import RigLock
+from .locks import RigLock, identity_key
 from .operator import CallbackOperator, Operator
 from .sources import Source, open_source
 
+GRACE_MARGIN = 1.0  # s beyond the longest timeout of a blocking call before the heartbeat stops
 COMMAND_GRACE = 5.0  # s a source command may take (a VISA timeout is 2 s) before the heartbeat stops
-READ_GRACE = 1.0  # s a reading may take (the laser's timeout is 0.2 s)
+# s a reading may take: the slowest reply an instrument may give within its timeout (the meter's VISA
+# timeout), plus the margin, so that a slow but healthy reply never gets the run killed
+READ_GRACE = VISA_TIMEOUT + GRACE_MARGIN
 WAIT_GRACE = 0.3  # s between the engine's own ticks while it waits
 SAFE_STATE_GRACE = 15.0  # s the run's own safe state may take (commands, and a reconnect at 2 s timeouts)
 
@@ -97,7 +100,9 @@ class Rig:
             elif mon["kind"] == "scpi":  # ... or scanned by a SCPI voltmeter
                 self.monitor_inputs = ScpiMonitors(open_resource(mon["address"], mon.get("visa_library", "@py")),
                                                    mon["voltage_channel"], mon["current_channel"])
-            self.source = open_source(cfg, self.sim)
+            self.source = open_source(cfg, self.sim, self.clock)
+            if self.lock is not None and (unit := identity_key(self.source.identity)):
+                self.lock.add(unit)  # the same unit on another address (VXI-11, HiSLIP, USB) is refused
             self.acquisition = self._open_acquisition(cfg) if cfg.acquisition else None
             self.laser = KeyenceLKG(open_port(port, cfg.laser["baud"], parity=cfg.laser.get("parity", "none"),
                                               stopbits=cfg.laser.get("stopbits", 1)), unit=cfg.laser["unit"],
@@ -175,6 +180,18 @@ class Rig:
         if self.source is not None:
             self.source.pet()
 
+    def next_deadline(self) -> float | None:
+        """Clock time by which the run must tick again for the source (a piece to re-arm), or None."""
+        return self.source.next_deadline() if self.source is not None else None
+
+    def level_fraction(self) -> float:
+        """The fraction of a level the source commands now (below 1 on the edges of a level's piece)."""
+        return self.source.fraction() if self.source is not None else 1.0
+
+    def source_changed_at(self) -> float:
+        """Clock time the source last changed the output by itself (a piece re-armed), or -inf."""
+        return self.source.changed_at() if self.source is not None else -math.inf
+
     # ---- arming and levels ----
     def arm(self, confirmed: bool, log_path: str | Path | None = None) -> None:
         """Verify the source (high-impedance load, limits) and allow energising. Hardware needs
@@ -232,7 +249,7 @@ class Rig:
 
     def check_source(self) -> None:
         """During a hardware-timed segment: the source's errors and link (raises on either)."""
-        self._require_armed(READ_GRACE)
+        self._require_armed(COMMAND_GRACE)  # an error-queue drain: several queries
         self.source.check()
 
     def read(self) -> Reading:

@@ -20,16 +20,20 @@ and what it locks (``lock_keys``).
 
 from __future__ import annotations
 
+import math
 from typing import Callable, ClassVar
 
 import numpy as np
 
+from drivers.clock import Clock, RealClock
 from drivers.daq_source import DaqSource, NidaqmxAo
-from drivers.function_generator import FunctionGenerator
+from drivers.function_generator import PIECE_EDGE, PIECE_POINTS, FunctionGenerator, piece_fraction
 from drivers.visa import open_resource
 from protocols.plan import ARB_MAX_POINTS, Segment
 
 ARB_MAX_RATE = 10_000.0  # S/s for a sine played as an arbitrary waveform
+PIECE_FLOOR = 1e-3  # source V: a level below it is set as DC (an arbitrary waveform's amplitude floor)
+RETRIGGER_MARGIN = 5e-3  # s after a piece's end before it is re-armed (a trigger inside a burst is undefined)
 ToSource = Callable[[np.ndarray], np.ndarray]  # output volts -> source volts (refuses beyond the limit)
 
 KINDS: dict[str, type["Source"]] = {}
@@ -43,9 +47,10 @@ def source_kind(name: str):
     return register
 
 
-def open_source(cfg, sim=None) -> "Source":
-    """The source a bench describes (``sim``: the simulated bench it belongs to, if any)."""
-    return KINDS[cfg.source["kind"]].from_bench(cfg, sim)
+def open_source(cfg, sim=None, clock: Clock | None = None) -> "Source":
+    """The source a bench describes (``sim``: the simulated bench it belongs to, if any; ``clock``: the
+    run's, for the source's own deadlines)."""
+    return KINDS[cfg.source["kind"]].from_bench(cfg, sim, clock or RealClock())
 
 
 def sine_rate(seg: Segment, max_points: int | None) -> float:
@@ -60,7 +65,7 @@ class Source:
     kind: ClassVar[str]
 
     @classmethod
-    def from_bench(cls, cfg, sim) -> "Source":  # pragma: no cover - abstract
+    def from_bench(cls, cfg, sim, clock: Clock) -> "Source":  # pragma: no cover - abstract
         raise NotImplementedError
 
     identity: str = ""
@@ -70,8 +75,18 @@ class Source:
     def play(self, seg: Segment, to_source: ToSource) -> None: ...
     def check(self) -> None: ...
     def pet(self) -> None: ...
-    def safe_state(self) -> list[str]: ...
-    def watchdog_spec(self) -> dict: ...
+
+    def next_deadline(self) -> float | None:
+        """Clock time by which the run must call :meth:`pet` (None: no deadline of the source's own)."""
+        return None
+
+    def fraction(self) -> float:
+        """The fraction of the level the output is commanded to now (below 1 on a piece's edges)."""
+        return 1.0
+
+    def changed_at(self) -> float:
+        """Clock time the source last changed its output by itself (a piece re-armed), or -inf."""
+        return -math.inf
 
     def release(self) -> None:
         """Give the output to a clocked acquisition that plays the waveforms (lab.acquisition)."""
@@ -89,16 +104,22 @@ class Source:
 class GeneratorSource(Source):
     """One channel of a SCPI function generator (drivers.function_generator)."""
 
-    def __init__(self, address: str, channel: int, visa_library: str = "@py"):
+    def __init__(self, address: str, channel: int, visa_library: str = "@py", *,
+                 max_unattended: float | None = None, clock: Clock | None = None):
         self.address, self.channel, self.visa_library = address, int(channel), visa_library
+        self.max_unattended = max_unattended
+        self.clock = clock or RealClock()
         self.gen = self._connect()
         self.identity = self.gen.idn
+        self._piece_end: float | None = None  # clock time the playing piece ends (None: no piece)
+        self._rearmed = -math.inf  # clock time the piece was last re-armed
 
     @classmethod
-    def from_bench(cls, cfg, sim) -> "GeneratorSource":
+    def from_bench(cls, cfg, sim, clock: Clock) -> "GeneratorSource":
         src = cfg.source
         address = sim.generator_address if sim is not None else src["address"]
-        return cls(address, src["channel"], src.get("visa_library", "@py"))
+        return cls(address, src["channel"], src.get("visa_library", "@py"), max_unattended=src.get("max_unattended"),
+                   clock=clock)
 
     def _connect(self) -> FunctionGenerator:
         return FunctionGenerator(open_resource(self.address, self.visa_library), channel=self.channel)
@@ -107,12 +128,31 @@ class GeneratorSource(Source):
         self.gen.prepare(v_low, v_high)
 
     def set_level(self, volts: float, what: str) -> None:
-        self.gen.set_dc(volts)
+        """A level. With ``max_unattended`` every level off 0 V is a finite piece that the run re-arms
+        (:meth:`pet`) before it ends; a level within a millivolt of 0 V is a DC level."""
+        new_piece = False
+        if self.max_unattended is None or abs(volts) < PIECE_FLOOR:
+            self._piece_end = None
+            self.gen.set_dc(volts)
+        elif self._piece_end is None:
+            self.gen.hold_piece(volts, self.max_unattended)
+            new_piece = True
+        else:
+            self.gen.set_piece_level(volts)
         if not self.gen.output_is_on:  # off at the start, or switched off to change function
             self.gen.output(True)
+        if new_piece:  # armed at its 0 V rest: play it
+            self.gen.retrigger()
+            self._rearmed = self.clock.now()
+            self._piece_end = self._rearmed + self.max_unattended
         self.gen.check_errors(what)
 
+    def next_deadline(self) -> float | None:
+        """Clock time by which :meth:`pet` must be called to re-arm the playing piece (None: none plays)."""
+        return None if self._piece_end is None else self._piece_end + RETRIGGER_MARGIN
+
     def play(self, seg: Segment, to_source: ToSource) -> None:
+        self._piece_end = None  # the waveform replaces the piece
         g = self.gen  # the driver switches the output off while it reconfigures
         if seg.kind == "waveform":
             g.upload_arb("RUN", to_source(seg.wave), seg.wave_rate)
@@ -131,9 +171,27 @@ class GeneratorSource(Source):
         self.gen.check_errors("while playing")
 
     def pet(self) -> None:
-        pass
+        """Re-arm a piece that has played out (it rests at 0 V until then): never before its end, so the
+        trigger cannot fall inside the burst, whatever the instrument does with one there."""
+        if self._piece_end is not None and self.clock.now() >= self._piece_end + RETRIGGER_MARGIN - 1e-9:
+            self.gen.retrigger()
+            self._rearmed = self.clock.now()
+            self._piece_end = self._rearmed + self.max_unattended
+
+    def fraction(self) -> float:
+        if self._piece_end is None:
+            return 1.0
+        return piece_fraction(self.clock.now() - self._rearmed, self.max_unattended)
+
+    def changed_at(self) -> float:
+        """The start of the piece's last edge so far: its rise at the re-arm, or its closing fall."""
+        if self._piece_end is None:
+            return self._rearmed
+        fall = self._piece_end - PIECE_EDGE - 2 * self.max_unattended / PIECE_POINTS
+        return fall if self.clock.now() >= fall else self._rearmed
 
     def safe_state(self) -> list[str]:
+        self._piece_end = None
         failed = self.gen.safe_state()
         if failed:  # the link dropped: try once more on a fresh connection
             try:
@@ -194,7 +252,7 @@ class DaqLineSource(Source):
         self.identity = line.idn
 
     @classmethod
-    def from_bench(cls, cfg, sim) -> "DaqLineSource":
+    def from_bench(cls, cfg, sim, clock: Clock) -> "DaqLineSource":
         src = cfg.source
         rng = tuple(src["range"])
         if sim is not None:

@@ -12,9 +12,12 @@ watchdog answers ``ack`` (so the run can tell a dead or stopped watchdog). The w
 
 A trip latches: the watchdog says ``tripped <reason>`` to the run, ends the run process (SIGKILL:
 a stopped or hung process still holds its instruments, and must never resume commanding them),
-waits until it has exited, then applies the safe state on a fresh connection (generator: output
-off and 0 V; DAQ: 0 V on the AO line), retrying with back-off for ``window`` seconds. Everything it
-does goes, with times, to the log file beside the run file (``<run>.watchdog.log``).
+then applies the safe state on a fresh connection (generator: output off and 0 V; DAQ: 0 V on the
+AO line) without waiting for the run's exit (it is reaped after), retrying with back-off
+for ``window`` seconds and then every :data:`SLOW_RETRY` seconds until it is confirmed: it never
+gives up while it holds a dead run's rig, unless a person releases it (SIGTERM to its pid,
+which its log names). Everything it does goes, with times, to the log file beside the run file
+(``<run>.watchdog.log``).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from pathlib import Path
 from typing import Callable
 
 EOF = b""
+SLOW_RETRY = 2.0  # s between attempts at the safe state once the fast retries are over
 
 
 class Log:
@@ -61,10 +65,13 @@ class Log:
 
 
 
-def make_safe(safe: Callable[[], list[str]], log: Log, window: float, first_delay: float = 0.02) -> bool:
-    """Apply the safe state, retrying on fresh connections with back-off for ``window`` seconds."""
+def make_safe(safe: Callable[[], list[str]], log: Log, window: float, first_delay: float = 0.02,
+              slow: float = SLOW_RETRY, give_up: Callable[[], bool] = lambda: False) -> bool:
+    """Apply the safe state on fresh connections: with back-off for ``window`` seconds, then every
+    ``slow`` seconds for as long as it takes (a generator that reboots, a switch that restarts). It
+    stops only once the safe state is confirmed, or when ``give_up()`` says a person released the rig."""
     t0 = time.monotonic()
-    delay, attempt = first_delay, 0
+    delay, attempt, patient = first_delay, 0, False
     while True:
         attempt += 1
         try:
@@ -75,15 +82,20 @@ def make_safe(safe: Callable[[], list[str]], log: Log, window: float, first_dela
             log(f"attempt {attempt}: safe state incomplete: {'; '.join(failed)}")
         except Exception as exc:  # noqa: BLE001 - the last line of defence keeps trying
             log(f"attempt {attempt}: {type(exc).__name__}: {exc}")
-        if time.monotonic() + delay > t0 + window:
-            log(f"GAVE UP after {attempt} attempts over {time.monotonic() - t0:.1f} s: SAFE STATE NOT CONFIRMED")
+        if give_up():
+            log(f"RELEASED BY A PERSON after {attempt} attempts over {time.monotonic() - t0:.1f} s: "
+                "SAFE STATE NOT CONFIRMED")
             return False
-        time.sleep(delay)
+        if not patient and time.monotonic() + delay > t0 + window:
+            patient = True
+            log(f"still not safe after {window:g} s: retrying every {slow:g} s until it is, holding the rig "
+                f"(SIGTERM to pid {os.getpid()} stops this)")
+        time.sleep(slow if patient else delay)
         delay = min(2 * delay, 0.2)
 
 
-def _end_run(run_pid: int, log: Log) -> None:
-    """SIGKILL the run if it is still alive, and wait (≤ 1 s) until it has exited.
+def _kill_run(run_pid: int, log: Log) -> None:
+    """SIGKILL the run if it is still alive (it never commands again once the signal is sent).
 
     The watchdog is the run's child: while ``getppid()`` is the run, the run has not exited; once it
     has, the watchdog is re-parented, so a recycled pid is never signalled.
@@ -94,9 +106,26 @@ def _end_run(run_pid: int, log: Log) -> None:
             log(f"run process {run_pid} killed")
         except OSError as exc:
             log(f"could not kill the run process {run_pid}: {exc}")
+
+
+def _reap_run(run_pid: int, log: Log) -> None:
+    """Wait (≤ 1 s) until the killed run has exited: after the safe state, which must not wait for it."""
     end = time.monotonic() + 1.0
     while os.name == "posix" and os.getppid() == run_pid and time.monotonic() < end:
         time.sleep(0.002)
+    if os.name == "posix" and os.getppid() == run_pid:
+        log(f"run process {run_pid} has not exited 1 s after SIGKILL")
+
+
+def _hold_locks(fds: list[int], log: Log) -> None:
+    """Say in each inherited lock file that this watchdog now holds the rig (a refused run names it)."""
+    from lab.locks import claim  # inside the isolated interpreter, after start-up
+
+    for fd in fds:
+        try:
+            claim(fd, role="watchdog")
+        except OSError as exc:
+            log(f"could not record the watchdog as the lock's holder: {exc}")
 
 
 def _read_lines(stream, q: queue.Queue) -> None:
@@ -133,6 +162,9 @@ def main(argv: list[str]) -> int:
         return 3
     q: queue.Queue = queue.Queue()
     threading.Thread(target=_read_lines, args=(sys.stdin.buffer, q), daemon=True).start()
+    released = threading.Event()  # SIGTERM: a person releases the rig
+    if hasattr(signal, "SIGTERM"):
+        signal.signal(signal.SIGTERM, lambda *_: released.set())
     log(f"armed for run process {run_pid}: heartbeat timeout {timeout:g} s, source {spec['source']}")
     _say(f"ready {Path(__file__).resolve()}")
     last = time.monotonic()
@@ -157,8 +189,11 @@ def main(argv: list[str]) -> int:
             continue
         log(f"TRIP: {reason}")
         _say(f"tripped {reason}")
-        _end_run(run_pid, log)
-        return 0 if make_safe(safe, log, window) else 1
+        _kill_run(run_pid, log)
+        _hold_locks(list(spec.get("lock_fds", [])), log)
+        safe_now = make_safe(safe, log, window, give_up=released.is_set)
+        _reap_run(run_pid, log)
+        return 0 if safe_now else 1
 
 
 if __name__ == "__main__":

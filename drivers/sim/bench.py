@@ -187,8 +187,9 @@ class SimulatedBench:
                     break
                 end = t if edge is None else min(t, edge)
                 static = self._source_static()
-                dt = (end - self.t) if static else min(self.MAX_STEP, end - self.t)
-                self._step(dt)
+                until = self.generator.constant_until(self.t) if static and self._daq_ao is None else math.inf
+                dt = (min(end, until) - self.t) if static else min(self.MAX_STEP, end - self.t)
+                self._step(max(dt, 1e-9))
 
     def _source_static(self) -> bool:
         if self._daq_ao is not None:
@@ -196,9 +197,10 @@ class SimulatedBench:
             moving = wave.size > 1 and (self.t - t0) * rate < wave.size
         else:
             c = self.generator.ch[1]
-            moving = c.output and (c.func != "DC")
-        settled = abs(self._target(self.t) - self.output) < 1e-9 and (
-            self.visco is not None or abs(self.theta - self._theta_eq()) < 1e-12)  # a held film: one exact step
+            moving = c.output and (c.func == "SIN" or (c.func == "ARB" and self.generator.constant_until(self.t) <= self.t))
+        # the output at its target: one exact step (the film's lag relaxes exponentially towards the
+        # held output's angle, exact for any step; the viscoelastic film integrates its own)
+        settled = abs(self._target(self.t) - self.output) < 1e-9
         return not moving and settled
 
     def _target(self, t: float) -> float:

@@ -89,6 +89,30 @@ class GeneratorSimulator(ScpiServer):
             c = self.ch[channel]
             return self._level(c, t) * c.factor if c.output else 0.0
 
+    def constant_until(self, t: float, channel: int = 1) -> float:
+        """The time up to which the output keeps its value at ``t`` (until the next command): an
+        arbitrary waveform is a staircase of points (``FUNC:ARB:FILT STEP``), so the physics can step
+        from one change to the next instead of integrating a flat stretch."""
+        with self._lock:
+            c = self.ch[channel]
+            if not c.output or c.func == "DC":
+                return math.inf
+            if c.func != "ARB" or c.arb_name not in c.arbs:
+                return t
+            wave = c.arbs[c.arb_name]
+            if not c.burst:
+                return t
+            if c.triggered_at is None or t < c.triggered_at:
+                return math.inf if c.triggered_at is None else c.triggered_at
+            k = int((t - c.triggered_at) * c.srate)
+            total = wave.size * c.ncycles
+            if k >= total:
+                return math.inf
+            changes = np.flatnonzero(np.diff(np.concatenate([wave, wave[:1]])) != 0) + 1  # index after a change
+            within = k % wave.size
+            nxt = changes[np.searchsorted(changes, within, side="right")] if np.any(changes > within) else wave.size
+            return c.triggered_at + min(k - within + nxt, total) / c.srate
+
     def _level(self, c: Channel, t: float) -> float:
         if c.func == "DC":
             return c.offset

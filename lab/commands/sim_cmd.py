@@ -58,6 +58,7 @@ current_monitor = {a.current_monitor!r}
 kind = "generator"
 address = "{rig.generator_address}"
 channel = 1
+max_unattended = {cfg.source["max_unattended"]!r}
 
 [laser]
 port = "{rig.laser_port}"

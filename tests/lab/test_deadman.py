@@ -23,7 +23,7 @@ from lab.config import BENCHES
 from lab.runfile import open_run, read_samples, summarise, verify
 from protocols.load import library_protocol
 from tests.support.runs import RAMP
-from tests.support.served import ENERGISED, HOLD, Run, ServedRig, lab_command, protocol
+from tests.support.served import ENERGISED, HOLD, SIM_BENCH, Run, ServedRig, lab_command, protocol
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="the served rig's laser is a pty")
 
@@ -200,8 +200,16 @@ min_valid_fraction = 0.0
 """
 
 
-def test_a_sine_with_a_raised_low_level_ends_at_0_V_by_itself(rig, tmp_path):
+def test_a_sine_with_a_raised_low_level_ends_at_0_V_by_itself(tmp_path):
     """7. With the run and its watchdog both dead, the hardware-timed drive still ends at 0 V."""
+    rig = unattended_rig(tmp_path, 4.0)  # the 3.2 s drive, accepted as unattended for that long
+    try:
+        _raised_sine_ends_at_0_V(rig, tmp_path)
+    finally:
+        rig.close()
+
+
+def _raised_sine_ends_at_0_V(rig, tmp_path):
     run = Run(rig, protocol(tmp_path, SINE_RAISED))
     t_on = rig.wait_output(lambda v: v > 2500.0)
     wd = run.watchdog_pid()
@@ -343,5 +351,67 @@ def test_the_served_laser_over_socket_url(tmp_path):
         assert code == 0, err
         s = summarise(run.file())
         assert s.status == "completed" and s.invalid_readings == 0 and s.samples > 60
+    finally:
+        rig.close()
+
+
+# ---------- a dead host: the run and its watchdog killed together ----------
+UNATTENDED = 2.0  # s: the served bench's source.max_unattended in these tests
+
+
+def kill_both(run: Run) -> float:
+    """What `systemctl stop`, `docker kill` or a dead host do: the run and its watchdog gone at once."""
+    wd = run.watchdog_pid()
+    os.kill(wd, signal.SIGSTOP)  # nobody may act: the hardware alone must end at 0 V
+    t = run.kill()
+    os.kill(wd, signal.SIGKILL)
+    return t
+
+
+def unattended_rig(tmp_path, seconds: float = UNATTENDED) -> ServedRig:
+    return ServedRig(tmp_path, base=SIM_BENCH.replace('kind = "generator"', f'kind = "generator"\nmax_unattended = {seconds}'))
+
+
+STAIRCASE = """
+[protocol]
+kind = "step_hold"
+name = "staircase"
+[hold]
+voltages = [1500.0, 2500.0, 3500.0]
+hold = 4.0
+rest = 0.0
+sample_rate = 20.0
+"""
+
+
+@pytest.mark.parametrize("text, kind", [(HOLD, "hold"), (STAIRCASE, "staircase")])
+def test_a_level_outlives_a_dead_host_by_at_most_one_piece(tmp_path, text, kind):
+    """26.1: a 2.5 kV hold stayed on 4/4 after the run and its watchdog were killed together; each level
+    is now played as finite pieces that end at 0 V unless the run re-arms them."""
+    rig = unattended_rig(tmp_path)
+    try:
+        run = Run(rig, protocol(tmp_path, text))
+        energised(rig, run)
+        time.sleep(2.7 if kind == "staircase" else 1.3)  # off a piece's edge: inside a level
+        assert rig.output_now() > ENERGISED
+        t = kill_both(run)
+        latency = rig.zero_since(t, hold=1.5, timeout=UNATTENDED + 5)
+        assert latency < UNATTENDED + 0.3, f"0 V {latency:.2f} s after both died (max_unattended {UNATTENDED} s)"
+    finally:
+        rig.close()
+
+
+SHORT_SINE = SINE_RAISED.replace("low_voltage = 3000.0", "low_voltage = 0.0").replace("cycles = 30", "cycles = 15")
+
+
+def test_a_waveform_outlives_a_dead_host_by_at_most_max_unattended(tmp_path):
+    """26.1: hardware-timed drives are bounded by source.max_unattended on a hardware bench."""
+    rig = unattended_rig(tmp_path)
+    try:
+        run = Run(rig, protocol(tmp_path, SHORT_SINE))
+        t_on = rig.wait_output(lambda v: v > 2500.0)
+        t = kill_both(run)
+        latency = rig.zero_since(t_on, hold=1.0, timeout=10)
+        assert latency < UNATTENDED + 0.3 and t - t_on < UNATTENDED
     finally:
         rig.close()

@@ -32,8 +32,9 @@ def test_exception_inside_a_driver(tmp_path):
     assert summarise(path).status == "failed"
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, *([signal.SIGTSTP] if hasattr(signal, "SIGTSTP") else [])])
 def test_signals(tmp_path, sig):
+    """Ctrl-Z (SIGTSTP) too: stopping a run would leave its level on, so it ends safe and stamped."""
     res, path = execute(tmp_path, subscribers=(At(25, lambda: os.kill(os.getpid(), sig)),))
     assert res.status == "aborted" and signal.Signals(sig).name in res.reason
     assert summarise(path).status == "aborted"
@@ -150,7 +151,7 @@ sample_rate = 10.0
             pass
     res, path = execute(tmp_path, text, subscribers=(Both(),))
     tracemalloc.stop()
-    assert res.status == "completed"
+    assert res.status == "completed", res.reason
     s = read_samples(h5py.File(path, "r"))
     assert s["time"].size == 20 + 36000 + 10
     assert np.all(np.diff(s["time"]) > 0)
@@ -237,3 +238,23 @@ laser_invalid_streak = 100000
             assert not (c.output and c.func in ("SIN", "ARB") and not c.burst), f"continuous waveform after {cmd!r}"
     finally:
         replay.close()
+
+
+def test_a_display_that_fails_loses_neither_the_run_nor_its_ending(tmp_path):
+    """26.6: a closed terminal made the finally's first note raise (EIO) before the file was stamped."""
+    class Gone:
+        def __init__(self):
+            self.samples = 0
+
+        def on_sample(self, s):
+            self.samples += 1
+            if self.samples == 10:
+                raise BrokenPipeError(32, "Broken pipe")
+
+        def on_event(self, t, m):
+            if m.startswith("safe state"):
+                raise OSError(5, "Input/output error")
+    res, path = execute(tmp_path, subscribers=(Gone(), At(25, lambda: os.kill(os.getpid(), signal.SIGTERM))))
+    s = summarise(path)
+    assert res.status == s.status == "aborted" and "SIGTERM" in s.reason  # not `interrupted`: stamped
+    assert any("dropped" in str(m) for m in h5py.File(path, "r")["events/message"][:])
