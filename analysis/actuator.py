@@ -18,7 +18,7 @@ from pydantic import Field, ValidationError
 from scipy.constants import epsilon_0 as EPSILON_0  # CODATA value of the installed SciPy
 
 from .errors import InputError
-from .inputs import Positive, Table, Whole, problem_lines
+from .inputs import Positive, Table, Whole, parse_toml, problem_lines, read_input
 
 __all__ = ["Actuator", "ActuatorError", "TABLE1", "EPSILON_0", "load_actuator", "actuator_from_mapping", "check_input"]
 
@@ -254,7 +254,7 @@ def load_actuator(path: str | Path) -> Actuator:
     """Read an actuator TOML file (table ``[actuator]``), with clear errors for bad files."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_input(p)
     except OSError as exc:
         raise ActuatorError(f"{p}: cannot read ({exc.strerror or exc})") from None
     return actuator_from_toml(text, source=str(p))
@@ -262,7 +262,7 @@ def load_actuator(path: str | Path) -> Actuator:
 
 def actuator_from_toml(text: str, source: str = "<toml>") -> Actuator:
     try:
-        doc = tomllib.loads(text)
+        doc = parse_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise ActuatorError(f"{source}: not valid TOML ({exc})") from None
     table = doc.get("actuator")

@@ -8,6 +8,8 @@ lines, so a file with three mistakes reports three lines, each naming its key.
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
 from typing import Annotated, Any, Iterable
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
@@ -108,3 +110,27 @@ def problem_lines(exc: ValidationError, model: type[BaseModel], prefix: str = ""
         where = ".".join(([prefix] if prefix else []) + loc).replace(".[", "[") or prefix or "(file)"
         out.append(f"{where}: {message(e, known)}")
     return out
+
+
+MAX_INPUT_BYTES = 1_000_000  # an input file larger than this is not a bench, protocol or actuator
+
+
+def read_input(path: Path) -> str:
+    """An input file's text, refused past :data:`MAX_INPUT_BYTES` (``lab run /dev/zero`` must not read
+    forever) and when it is not UTF-8; raises OSError with the reason."""
+    with open(path, "rb") as f:
+        data = f.read(MAX_INPUT_BYTES + 1)
+    if len(data) > MAX_INPUT_BYTES:
+        raise OSError(f"larger than {MAX_INPUT_BYTES // 1000} kB: not an input file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise OSError(f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
+def parse_toml(text: str) -> dict:
+    """``tomllib.loads``, with tables nested too deeply for the parser a TOML error like any other."""
+    try:
+        return tomllib.loads(text)
+    except RecursionError:
+        raise tomllib.TOMLDecodeError("tables or arrays nested too deeply") from None

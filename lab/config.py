@@ -10,6 +10,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from analysis.errors import InputError
+from analysis.inputs import parse_toml, read_input
 from analysis.actuator import Actuator, ActuatorError, actuator_from_mapping, check_input, load_actuator
 from drivers.function_generator import PIECE_EDGE
 from drivers.sim.faults import Faults
@@ -77,7 +78,7 @@ class BenchConfig:
 def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = None) -> BenchConfig:
     """A bench file, checked whole: every problem at once as ``file: table.key: message``."""
     try:
-        doc = tomllib.loads(text)
+        doc = parse_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise BenchError(f"{source}: not valid TOML ({exc})") from None
     try:
@@ -191,7 +192,7 @@ def _report(source: str, found: list[str]) -> str:
 def load_bench(path: str | Path | None = None) -> BenchConfig:
     p = Path(path) if path is not None else DEFAULT_BENCH
     try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_input(p)
+    except OSError as exc:
         raise BenchError(f"{p}: cannot read ({exc})") from None
     return bench_from_toml(text, str(p), p.parent)

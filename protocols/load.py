@@ -16,7 +16,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from analysis.errors import InputError
-from analysis.inputs import problem_lines
+from analysis.inputs import parse_toml, problem_lines, read_input
 
 from .files import FILES, MAX_DURATION, MAX_SAMPLES, TAGS, Continuous, DriveFile, Head, HoldFile, RampFile, Staircase
 from .model import BendingRamp, LaserMove, Protocol, SinusoidDrive, StepHold
@@ -100,7 +100,7 @@ def _build(f: RampFile | DriveFile | HoldFile) -> Protocol:
 def protocol_from_toml(text: str, source: str = "<protocol>") -> Protocol:
     """A protocol file, checked whole: every problem at once as ``table.key: message``."""
     try:
-        doc = tomllib.loads(text)
+        doc = parse_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(source, [f"not valid TOML ({exc})"]) from None
     head = doc.get("protocol")
@@ -134,8 +134,8 @@ def load_protocol(path: str | Path) -> tuple[Protocol, str]:
     """(protocol, its text) from a file; the text is what the run file records."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_input(p)
+    except OSError as exc:
         raise ProtocolError(str(p), [f"cannot read ({exc})"]) from None
     return protocol_from_toml(text, str(p)), text
 

@@ -168,3 +168,22 @@ def test_ctrl_d_or_ctrl_c_at_the_arm_prompt_is_a_clean_refusal(tmp_path, key):
                        timeout=150)
     assert r.returncode == 2 and "not armed" in r.stdout and "Traceback" not in r.stdout, r.stdout
     assert not (tmp_path / "runs").exists()
+
+
+def test_inputs_nested_too_deeply_or_too_large_are_clear_errors(tmp_path):
+    """26.8: a 50 000-deep table was a RecursionError traceback; /dev/zero as a protocol read forever."""
+    from protocols.load import ProtocolError, load_protocol
+
+    deep = tmp_path / "deep.toml"
+    deep.write_text("x = " + "[" * 50_000 + "]" * 50_000 + "\n")
+    with pytest.raises(ProtocolError, match="(?s)deep.toml.*nested too deeply"):
+        load_protocol(deep)
+    with pytest.raises(BenchError, match="nested too deeply"):
+        bench_from_toml(deep.read_text(), "deep.toml")
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# " + b"x" * 1_100_000 + b"\n")
+    with pytest.raises(ProtocolError, match="(?s)big.toml.*not an input file"):
+        load_protocol(big)
+    if __import__("os").path.exists("/dev/zero"):
+        with pytest.raises(ProtocolError, match="not an input file"):
+            load_protocol("/dev/zero")
