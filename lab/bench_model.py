@@ -45,8 +45,9 @@ class GeneratorSource(Table):
     visa_library: Name = "@py"  # pyvisa backend: "@py" (pyvisa-py), "@ivi" (NI-VISA, Keysight IO), or a path
     # s: the longest the output may stay energised if the host dies. Every level is played as finite
     # pieces of this length that end at 0 V (re-armed by the run), and on a hardware bench no waveform
-    # may last longer
-    max_unattended: Annotated[float, Field(ge=0.5, le=600.0, allow_inf_nan=False)] = 5.0
+    # may last longer. Opt-in (None: off) until the analysis leaves out the readings taken in the
+    # pieces' ~50 ms dips to 0 V
+    max_unattended: Annotated[float, Field(ge=0.5, le=600.0, allow_inf_nan=False)] | None = None
     arb_max_points: ClassVar[int | None] = ARB_MAX_POINTS  # one arbitrary waveform's memory
 
     def problems(self, amp: "Amplifier", hardware: bool) -> list[str]:

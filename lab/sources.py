@@ -184,11 +184,14 @@ class GeneratorSource(Source):
         return piece_fraction(self.clock.now() - self._rearmed, self.max_unattended)
 
     def changed_at(self) -> float:
-        """The start of the piece's last edge so far: its rise at the re-arm, or its closing fall."""
-        if self._piece_end is None:
+        """The end of the piece's edge the output is in or last left: the rise after the re-arm, or
+        (once the fall has begun) the next re-arm's, so no reading on an edge is judged settled."""
+        if self._piece_end is None or self.max_unattended is None:
             return self._rearmed
-        fall = self._piece_end - PIECE_EDGE - 2 * self.max_unattended / PIECE_POINTS
-        return fall if self.clock.now() >= fall else self._rearmed
+        edge = PIECE_EDGE + 2 * self.max_unattended / PIECE_POINTS
+        if self.clock.now() >= self._piece_end - edge:
+            return self._piece_end + RETRIGGER_MARGIN + edge
+        return self._rearmed + edge
 
     def safe_state(self) -> list[str]:
         self._piece_end = None

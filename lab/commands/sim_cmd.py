@@ -41,6 +41,9 @@ def hardware_bench_text(cfg, rig) -> str:
     a = cfg.amplifier
     from drivers.sim.served_rig import CURRENT_CHANNEL, VOLTAGE_CHANNEL
 
+    t = cfg.source.get("max_unattended")
+    unattended = f"max_unattended = {t!r}\n" if t is not None else ""
+
     return f"""# Written by `lab sim serve` (pid {os.getpid()}): the simulated rig seen as hardware.
 [bench]
 name = "served simulated rig (pid {os.getpid()})"
@@ -58,8 +61,7 @@ current_monitor = {a.current_monitor!r}
 kind = "generator"
 address = "{rig.generator_address}"
 channel = 1
-max_unattended = {cfg.source["max_unattended"]!r}
-
+{unattended}
 [laser]
 port = "{rig.laser_port}"
 baud = {cfg.laser["baud"]}

@@ -63,6 +63,7 @@ def test_a_level_the_run_keeps_re_arming_holds_but_for_the_pieces_edges():
 
 def test_a_hardware_waveform_longer_than_max_unattended_is_refused_before_arming():
     hw = load_bench(BENCHES / "example_hardware.toml")
+    hw = dataclasses.replace(hw, source={**hw.source, "max_unattended": 5.0})
     proto, _ = load_protocol(library_protocol("bending_ramp_continuous"))
     with pytest.raises(ProtocolError, match="source.max_unattended"):
         validate(proto, hw.limits)
