@@ -99,7 +99,8 @@ def normalise(key: str) -> str:
     if k.lower().startswith("daq:"):
         return "daq:" + k[4:].upper()
     if m := VISA_TCPIP.match(k):
-        return f"host:{_ip(m.group(1))}"
+        port = re.match(r"^TCPIP\d*::[^:]+::0*(\d+)::SOCKET$", k, re.I)
+        return f"host:{_ip(m.group(1))}" + (f":{int(port.group(1))}" if port else "")
     if m := VISA_USB.match(k):
         return f"usb:{int(m.group(1), 0):04x}:{int(m.group(2), 0):04x}:{m.group(3).upper()}"
     if m := VISA_GPIB.match(k):
@@ -121,8 +122,8 @@ def _url(url: str) -> str:
         inner = url.split("://", 1)[1].split("?", 1)[0]
         return normalise(inner)
     if scheme in ("socket", "rfc2217"):
-        host = urlsplit(url).hostname or ""
-        return f"host:{_ip(host)}"
+        u = urlsplit(url)
+        return f"host:{_ip(u.hostname or '')}:{u.port}"
     raise UnlockableAddress(f"{url}: a {scheme}:// port cannot be told apart from another spelling of the same "
                             "device, so one run per rig cannot be enforced: give the device path or a socket:// URL")
 

@@ -13,6 +13,7 @@ new function plays at once on an open output.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -61,10 +62,10 @@ class Channel:
 class GeneratorSimulator(ScpiServer):
     """Serve SCPI on 127.0.0.1; ``address`` is the VISA resource string for pyvisa-py."""
 
-    def __init__(self, clock: Callable[[], float] | None = None, idn: str = "Agilent Technologies,33522B,SIM0001,4.00",
+    def __init__(self, clock: Callable[[], float] | None = None, idn: str | None = None,
                  faults: Faults | None = None):
         self.clock = clock or time.monotonic
-        self.idn = idn
+        self.idn = idn or f"Agilent Technologies,33522B,SIM{os.getpid()}-{id(self) % 10_000},4.00"  # one serial a unit
         self.faults = faults or Faults()
         self.ch = {1: Channel(), 2: Channel()}
         self.errors: list[str] = []

@@ -18,7 +18,6 @@ SOCKET = "TCPIP0::127.0.0.1::5025::SOCKET"
 @pytest.mark.parametrize("alias", [
     "TCPIP::127.0.0.1::5025::SOCKET", "TCPIP1::127.0.0.1::5025::SOCKET", "tcpip0::localhost::5025::socket",
     "TCPIP0::127.1::5025::SOCKET", "TCPIP0::2130706433::5025::SOCKET", "TCPIP0::127.0.0.1::05025::SOCKET",
-    "TCPIP0::127.0.0.1::inst0::INSTR", "TCPIP0::127.0.0.1::hislip0::INSTR", "TCPIP0::127.0.0.1::INSTR",
     "socket://127.0.0.1:5025", "spy://socket://localhost:5025?file=x.txt", "alt://socket://127.1:5025?class=Serial",
 ])
 def test_every_spelling_of_one_network_instrument_is_refused_while_it_is_held(tmp_path, alias):
