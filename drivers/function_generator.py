@@ -16,6 +16,12 @@ and Rigol DG1000Z entries are from their programming guides and unconfirmed on h
   waveforms through ``DATA VOLATILE``/``FUNC:USER`` (not implemented here: use DC steps or a DAQ).
 - Rigol DG1000Z: ``:OUTP1:LOAD INF`` (reads back 9.9E37); no limits command used.
 
+Levels as finite pieces (:meth:`FunctionGenerator.hold_piece`, used where the bench sets
+``source.max_unattended``) rest on two behaviours no guide found here states for a triggered burst
+of an arbitrary waveform, so a commissioning check must confirm them on the unit: that ``VOLT:HIGH``
+changes the waveform while it plays, and that the output rests at the waveform's first point (0 V)
+before the trigger and after the burst. The re-arm never relies on what a trigger inside a burst does.
+
 No ``APPLy``: on these instruments it also switches the output on (and the trigger to immediate),
 so a sine set with it would play continuously, starting at mid-level, before a burst is armed.
 Levels use ``FUNC DC`` + ``VOLT:OFFS``; waveforms are configured with the output off and switched

@@ -71,7 +71,7 @@ class BenchConfig:
             acquisition_rate=self.acquisition["rate"] if self.acquisition else None,
             measured_length=self.specimen.get("active_length"),
             max_unattended=self.source.get("max_unattended") if self.kind == "hardware" else None,
-            piece_edge=PIECE_EDGE if self.source["kind"] == "generator" else None,
+            piece_edge=PIECE_EDGE if self.source.get("max_unattended") is not None else None,
             actuator=self.actuator, amplifier=self.amplifier)
 
 

@@ -52,6 +52,7 @@ class Channel:
     triggered_at: float | None = None
     changed_at: float = 0.0
     arbs: dict[str, np.ndarray] = field(default_factory=dict)
+    changes: dict[str, np.ndarray] = field(default_factory=dict)  # per arb: indices where its value changes
 
     @property
     def factor(self) -> float:
@@ -109,9 +110,10 @@ class GeneratorSimulator(ScpiServer):
             total = wave.size * c.ncycles
             if k >= total:
                 return math.inf
-            changes = np.flatnonzero(np.diff(np.concatenate([wave, wave[:1]])) != 0) + 1  # index after a change
+            changes = c.changes[c.arb_name]
             within = k % wave.size
-            nxt = changes[np.searchsorted(changes, within, side="right")] if np.any(changes > within) else wave.size
+            i = int(np.searchsorted(changes, within, side="right"))
+            nxt = int(changes[i]) if i < changes.size else wave.size
             return c.triggered_at + min(k - within + nxt, total) / c.srate
 
     def _level(self, c: Channel, t: float) -> float:
@@ -283,6 +285,7 @@ class GeneratorSimulator(ScpiServer):
             return None
         if path == "DATA:VOL:CLE":
             c.arbs.clear()
+            c.changes.clear()
             return None
         if path == "DATA:ARB":
             name, *vals = [v.strip() for v in arg.split(",")]
@@ -291,6 +294,7 @@ class GeneratorSimulator(ScpiServer):
                 self.errors.append('-222,"Data out of range"')
                 return None
             c.arbs[name.upper()] = wave
+            c.changes[name.upper()] = np.flatnonzero(np.diff(wave) != 0) + 1  # the points where the value changes
             return None
         if path == "FUNC:ARB":
             if arg.upper() not in c.arbs:
