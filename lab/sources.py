@@ -88,6 +88,14 @@ class Source:
         """Clock time the source last changed its output by itself (a piece re-armed), or -inf."""
         return -math.inf
 
+    def safe_state(self) -> list[str]:
+        """0 V at the amplifier's input from any state; never raises; returns what it could not confirm."""
+        raise NotImplementedError(f"a {self.kind} source has no safe state")  # the rig reports it as a failure
+
+    def watchdog_spec(self) -> dict:
+        """What the watchdog process needs to apply the safe state on its own (:meth:`fresh_safe`)."""
+        raise NotImplementedError(f"a {self.kind} source cannot be watched")
+
     def release(self) -> None:
         """Give the output to a clocked acquisition that plays the waveforms (lab.acquisition)."""
         raise NotImplementedError(f"a {self.kind} source cannot be played by a DAQ acquisition")

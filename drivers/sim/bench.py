@@ -189,7 +189,7 @@ class SimulatedBench:
                 static = self._source_static()
                 until = self.generator.constant_until(self.t) if static and self._daq_ao is None else math.inf
                 dt = (min(end, until) - self.t) if static else min(self.MAX_STEP, end - self.t)
-                self._step(max(dt, 1e-9))
+                self._step(dt)
 
     def _source_static(self) -> bool:
         if self._daq_ao is not None:

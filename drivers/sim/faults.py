@@ -22,6 +22,8 @@ class Faults:
     daq_overflow_at: float | None = None  # the DAQ's AI buffer overflows at this time (the next read fails)
     breakdown_voltage: float | None = None  # V: breakdown here instead of near the model's failure
     overcurrent_at: float | None = None  # the amplifier trips on overcurrent at this time
+    meter_slow_read: float | None = None  # the meter's n-th READ? (counted from 1) answers late ...
+    meter_slow_reply: float = 1.5  # ... by this many seconds (inside its 2 s VISA timeout)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], where: str = "sim.faults") -> "Faults":

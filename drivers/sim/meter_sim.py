@@ -9,17 +9,22 @@ from __future__ import annotations
 
 import re
 import threading
+import time
 from typing import Callable
 
+from .faults import Faults
 from .scpi_server import ScpiServer
 
 CHANNELS = re.compile(r"\(@([0-9,:\s]+)\)")
 
 
 class MeterSimulator(ScpiServer):
-    def __init__(self, read: Callable[[], dict[str, float]], idn: str = "Keysight Technologies,DAQ970A,SIM0002,A.03"):
+    def __init__(self, read: Callable[[], dict[str, float]], idn: str = "Keysight Technologies,DAQ970A,SIM0002,A.03",
+                 faults: Faults | None = None):
         self.read = read
         self.idn = idn
+        self.faults = faults or Faults()
+        self.reads = 0
         self.scan: list[str] = []
         self.errors: list[str] = []
         self.log: list[str] = []
@@ -53,6 +58,9 @@ class MeterSimulator(ScpiServer):
             if not self.scan:
                 self.errors.append('-221,"Settings conflict; empty scan list"')
                 return "+9.91000000E+37"
+            self.reads += 1
+            if self.faults.meter_slow_read is not None and self.reads == int(self.faults.meter_slow_read):
+                time.sleep(self.faults.meter_slow_reply)  # a slow but healthy reply (a busy scan, a slow LAN)
             values = self.read()
             return ",".join(f"{values.get(ch, float('nan')):+.8E}" for ch in self.scan)
         self.errors.append(f'-113,"Undefined header; {cmd[:40]}"')

@@ -29,7 +29,7 @@ class ServedRig:
 
     def __init__(self, settings: SimSettings, truth: str | Path | None = None, period: float = 1e-3):
         self.bench = SimulatedBench(settings, RealClock())
-        self.meter = MeterSimulator(self._monitor_volts)
+        self.meter = MeterSimulator(self._monitor_volts, faults=settings.faults)
         self.period = period
         self._truth: TextIO | None = open(truth, "a", buffering=1, encoding="utf-8") if truth else None
         self._stop = threading.Event()

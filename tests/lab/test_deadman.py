@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from lab.config import BENCHES
+from lab.locks import LOCK_DIR, holder
 from lab.runfile import open_run, read_samples, summarise, verify
 from protocols.load import library_protocol
 from tests.support.runs import RAMP
@@ -97,6 +98,7 @@ def test_a_crash_while_the_generator_refuses_connections_reaches_0_V(rig, tmp_pa
     """2c. The watchdog retries with back-off on fresh connections; it used to give up within 4 ms."""
     run = Run(rig, protocol(tmp_path, HOLD))
     energised(rig, run)
+    wd = run.watchdog_pid()
     time.sleep(0.3)
     rig.refuse_generator()  # for 1 s: connections dropped and refused
     t = run.kill()
@@ -104,6 +106,8 @@ def test_a_crash_while_the_generator_refuses_connections_reaches_0_V(rig, tmp_pa
     assert 0.5 < latency < 2.5, latency  # not before the generator is back, and soon after
     log = run.file().with_name(run.file().name + ".watchdog.log").read_text()
     assert "attempt 1:" in log and "safe state confirmed" in log
+    claimed = [holder(f) for f in LOCK_DIR.glob("*.lock")]  # the watchdog said it held the rig meanwhile
+    assert any(h.get("pid") == wd and h.get("role") == "watchdog" for h in claimed), claimed
 
 
 def test_a_stopped_run_is_made_safe_and_never_resumes(rig, tmp_path):
@@ -413,5 +417,21 @@ def test_a_waveform_outlives_a_dead_host_by_at_most_max_unattended(tmp_path):
         t = kill_both(run)
         latency = rig.zero_since(t_on, hold=1.0, timeout=10)
         assert latency < UNATTENDED + 0.3 and t - t_on < UNATTENDED
+    finally:
+        rig.close()
+
+
+def test_a_slow_but_healthy_meter_reply_does_not_get_the_run_killed(tmp_path):
+    """26.5: one meter reply of 1.5 s (inside its 2 s timeout) made the watchdog kill a healthy run:
+    a reading's heartbeat grace was 1 s."""
+    rig = served(tmp_path, "meter_slow_read = 60\n")  # well inside the run, once it is energised
+    try:
+        run = Run(rig, protocol(tmp_path, SHORT_HOLD))
+        code, _, err = run.wait(timeout=120)
+        s = summarise(run.file())
+        assert code == 0 and s.status == "completed", err
+        t = read_samples(h5py.File(run.file(), "r"))["time"]
+        assert np.max(np.diff(t)) > 1.2  # the slow reply happened while the run was sampling
+        assert abs(rig.output_now()) <= 1.0
     finally:
         rig.close()
