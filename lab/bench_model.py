@@ -27,8 +27,20 @@ class BenchHead(Table):
     clock: Literal["virtual", "real"] = "virtual"
 
 
+# Amplifiers whose gain is fixed by their make: a bench naming one may not claim another gain (a wrong
+# gain multiplies every level on the film). Trek 10/40A: 1000 V/V and 10 kV (instruments.md, from the
+# 10/40A-HS datasheet text; the paper's "Model 10/40A, 1000x gain").
+FIXED_GAIN = {"10/40A": (1000.0, 10e3)}
+
+
+def fixed_gain(model: str | None) -> tuple[str, float, float] | None:
+    """(model, gain V/V, rating V) for an amplifier model of fixed gain the text names, or None."""
+    text = (model or "").upper().replace(" ", "")
+    return next(((m, g, r) for m, (g, r) in FIXED_GAIN.items() if m in text), None)
+
+
 class Amplifier(Table):
-    model: str | None = None  # free text, recorded
+    model: str | None = None  # recorded; a known model (FIXED_GAIN) fixes the gain and the rating
     gain: Positive = 1000.0  # V/V
     polarity: Literal[1, -1] = 1
     max_output: Annotated[float, Field(gt=0, le=TREK_RATING, allow_inf_nan=False)] = TREK_RATING  # V

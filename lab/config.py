@@ -18,7 +18,7 @@ from drivers.trek import TrekSpec
 from protocols.plan import ARB_MAX_POINTS, plan_samples, stretches
 from lab.preflight import BenchLimits
 
-from .bench_model import Bench, problems, with_default_kinds
+from .bench_model import Bench, fixed_gain, problems, with_default_kinds
 
 BENCHES = Path(__file__).parent / "benches"
 DEFAULT_BENCH = BENCHES / "simulated.toml"
@@ -98,6 +98,13 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     a = m.amplifier
     if a.limit_voltage > a.max_output:
         found.append(f"amplifier.limit_voltage: {a.limit_voltage:g} V is above max_output {a.max_output:g} V")
+    if (known := fixed_gain(a.model)) is not None:
+        name, gain, rating = known
+        if a.gain != gain:
+            found.append(f"amplifier.gain: {a.gain:g} V/V, but a {name} amplifies by {gain:g} V/V (amplifier.model "
+                         f"= {a.model!r}); a wrong gain multiplies every level on the film")
+        if a.max_output > rating:
+            found.append(f"amplifier.max_output: {a.max_output:g} V is above the {name}'s {rating:g} V")
     spec = TrekSpec(gain=a.gain, polarity=a.polarity, max_output=a.max_output, voltage_monitor=a.voltage_monitor,
                     current_monitor=a.current_monitor)
     src = m.source.model_dump()

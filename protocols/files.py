@@ -32,8 +32,11 @@ class Stop(Table):
     on_breakdown: bool = True  # the monitored voltage collapses with a current spike: end the run
     current_trip: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 35e-3  # A
     laser_invalid_streak: Annotated[Whole, Field(ge=1, le=1_000_000)] = 25  # readings
-    monitor_tolerance: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.05  # of the command
-    settle_time: Annotated[float, Field(ge=0, le=60.0, allow_inf_nan=False)] = 0.02  # s
+    # how far the voltage monitor may depart from the command, and how long after a change it may: capped,
+    # so that neither can hide a wrong gain (a bench claiming 500 V/V for a 1000 V/V amplifier doubles the
+    # output) or an amplifier trip for longer than the cap
+    monitor_tolerance: Annotated[float, Field(gt=0, le=0.2, allow_inf_nan=False)] = 0.05  # of the command
+    settle_time: Annotated[float, Field(ge=0, le=0.5, allow_inf_nan=False)] = 0.02  # s
     laser_link_streak: Annotated[Whole, Field(ge=1, le=1_000_000)] = 10  # readings
     min_valid_fraction: Annotated[float, Field(ge=0, le=1.0, allow_inf_nan=False)] = 0.5
     prompt_timeout: Annotated[float, Field(gt=0, le=86400.0, allow_inf_nan=False)] = 600.0  # s

@@ -187,3 +187,19 @@ def test_inputs_nested_too_deeply_or_too_large_are_clear_errors(tmp_path):
     if __import__("os").path.exists("/dev/zero"):
         with pytest.raises(ProtocolError, match="not an input file"):
             load_protocol("/dev/zero")
+
+
+def test_a_named_trek_10_40a_fixes_the_gain_and_the_stop_caps_cannot_hide_it(tmp_path):
+    """26.3: gain = 500 for the 1000 V/V amplifier put 8 kV on the film for a 4 kV hold; with a 60 s
+    settle time or a 100 % tolerance the monitor check never saw it."""
+    hw = (BENCHES / "example_hardware.toml").read_text()
+    assert 'model = "Trek 10/40A"' in hw
+    bench_from_toml(hw, "hw.toml")
+    with pytest.raises(BenchError, match="hw.toml: amplifier.gain: 500 V/V, but a 10/40A amplifies by 1000"):
+        bench_from_toml(hw.replace("gain = 1000.0", "gain = 500.0"), "hw.toml")
+    from protocols.load import ProtocolError, protocol_from_toml
+
+    for key in ("settle_time = 60.0", "monitor_tolerance = 1.0"):
+        with pytest.raises(ProtocolError, match=f"stop.{key.split()[0]}"):
+            protocol_from_toml('[protocol]\nkind = "step_hold"\nname = "x"\n[hold]\nvoltages = [4000.0]\nhold = 1.0\n'
+                               f'rest = 0.0\nsample_rate = 10.0\n[stop]\n{key}\n', "p.toml")
