@@ -16,6 +16,7 @@ itself broken and raises :class:`RecorderError` once, the run goes to the safe s
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
@@ -56,6 +57,18 @@ def _nexus(f: h5py.File) -> None:
 
 class RecorderError(OSError):
     """The run file could not be written (disk full, a write error, the file gone)."""
+
+
+def metadata_digests(f: h5py.File) -> dict[str, str]:
+    """SHA-256 of every text root attribute written at the start (the bench, the protocol, the resolved
+    bench, ...) and of the plan's bytes: HDF5 checksums samples (fletcher32), not attributes."""
+    out = {}
+    for name, v in f.attrs.items():
+        if name != "metadata_sha256" and isinstance(v, (str, bytes)):
+            out[name] = hashlib.sha256(v.encode("utf-8") if isinstance(v, str) else v).hexdigest()
+    if "plan/segments" in f:
+        out["plan/segments"] = hashlib.sha256(f["plan/segments"][()].tobytes()).hexdigest()
+    return out
 
 
 def utc_now() -> str:
@@ -149,6 +162,7 @@ class Recorder:
             self.serial[fld.name] = d
         self._sbuf: list[tuple[float, float, int]] = []
         _nexus(self.f)
+        a["metadata_sha256"] = json.dumps(metadata_digests(self.f))  # what a reader may trust, checked on read
         self.f.swmr_mode = True
         self._buf: dict[str, list] = {f.name: [] for f in SAMPLES}  # single samples, in order ...
         self._chunks: dict[str, list[np.ndarray]] = {f.name: [] for f in SAMPLES}  # ... packed, and blocks

@@ -11,7 +11,7 @@ from analysis.actuator import ActuatorError, actuator_from_mapping
 from analysis.curve import analyse
 from analysis.geometry import Spot, angles_from_run
 
-from .runfile import RunFileError, bench_resolved, ending, open_run, read_samples
+from .runfile import RunFileError, bench_resolved, ending, metadata_problems, open_run, read_samples
 
 
 def run_angles(path: str | Path):
@@ -38,8 +38,10 @@ def run_summary_lines(path: str | Path) -> list[str]:
         e = ending(f, path)
         status, reason = e.status, e.reason
         s = read_samples(f)
+        changed = metadata_problems(f)
     n = s["time"].size
     lines = [f"run file:  {path}", f"status:    {status} ({reason})", f"samples:   {n}"]
+    lines += [f"WARNING:   {p}" for p in changed]
     invalid = int(np.count_nonzero(s["laser_state"])) if n else 0
     if invalid:
         lines.append(f"warning:   {invalid} of {n} laser readings invalid or over range ({invalid / n:.0%}): "

@@ -20,7 +20,7 @@ import numpy as np
 
 from analysis.errors import InputError
 
-from .recorder import sidecar_path
+from .recorder import metadata_digests, sidecar_path
 from .repair import open_flagged_copy
 from .schema import SAMPLES
 
@@ -127,14 +127,36 @@ def ending(f: h5py.File, path: str | Path) -> Ending:
         if not (same_host and pid_alive(int(a.get("writer_pid", -1)))):
             status = "interrupted"
             reason = "the writer stopped before closing the file (crash or kill); samples up to the last flush"
-            trips = [line for line in wd if "TRIP" in line or "safe state" in line or "GAVE UP" in line]
+            trips = [line for line in wd if "TRIP" in line or "safe state" in line or "RELEASED" in line]
             if trips:
                 reason += "; watchdog: " + " | ".join(t.split(": ", 1)[-1] for t in trips)
     return Ending(status, reason, end or None, wd, kind)
 
 
+def metadata_problems(f: h5py.File) -> list[str]:
+    """What of the metadata the writer hashed (``metadata_sha256``) no longer matches its digest."""
+    try:
+        stored = json.loads(_text(f.attrs["metadata_sha256"]))
+    except KeyError:
+        return []  # written before the digests were kept
+    except (ValueError, OSError) as exc:
+        return [f"metadata_sha256: unreadable ({exc})"]
+    try:
+        now = metadata_digests(f)
+    except (OSError, ValueError) as exc:
+        return [f"metadata: unreadable ({exc})"]
+    if not isinstance(stored, dict):
+        return ["metadata_sha256: not a JSON object"]
+    return [f"{name}: its SHA-256 does not match the one written with the run (changed or corrupt)"
+            for name in sorted(set(stored) | set(now)) if stored.get(name) != now.get(name)]
+
+
 def bench_resolved(f: h5py.File, path: str | Path) -> dict:
-    """The bench as the run used it (lab.runmeta.resolved_bench), as stored in the file."""
+    """The bench as the run used it (lab.runmeta.resolved_bench), as stored in the file, once its
+    digest is checked: a flipped bit here would change every fit and report silently."""
+    bad = [p for p in metadata_problems(f) if p.startswith(("bench_resolved", "metadata"))]
+    if bad:
+        raise RunFileError(f"{path}: {'; '.join(bad)}: not trusted")
     try:
         return json.loads(_text(f.attrs["bench_resolved"]))
     except (KeyError, ValueError) as exc:
@@ -236,6 +258,7 @@ def verify(path: str | Path) -> list[str]:
                 problems.append(f"{name}: {type(exc).__name__}: {exc}")
         try:
             dict(f.attrs)
+            problems += metadata_problems(f)
         except Exception as exc:  # noqa: BLE001
             problems.append(f"root attributes: {type(exc).__name__}: {exc}")
     return problems

@@ -35,6 +35,9 @@ ROOT_ATTRS: tuple[Field, ...] = (
     Field("bench_resolved", "", "str", "the bench as the run used it, JSON: every table's values (SI) with "
           "`units` (key -> unit) and the resolved `actuator`"),
     Field("package_versions", "", "str", "versions of the packages the run used, JSON"),
+    Field("metadata_sha256", "", "str", "SHA-256 (hex) of every other text root attribute and of `plan/segments`, "
+          "JSON object name -> digest, written at the start; `lab inspect --verify`, `lab fit` and `lab report` "
+          "check it"),
     Field("acquisition", "", "str", "how the samples were timed, JSON: `clock` `daq` (every sample on the DAQ's "
           "sample clock at `rate` S/s, read in blocks of `block` s) or `software` (polled); `protocol_rate`"),
     Field("flush_interval", "s", "f8", "samples reach the disk at least this often"),

@@ -8,6 +8,8 @@ import signal
 import tracemalloc
 
 import h5py
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -258,3 +260,28 @@ def test_a_display_that_fails_loses_neither_the_run_nor_its_ending(tmp_path):
     s = summarise(path)
     assert res.status == s.status == "aborted" and "SIGTERM" in s.reason  # not `interrupted`: stamped
     assert any("dropped" in str(m) for m in h5py.File(path, "r")["events/message"][:])
+
+
+def test_a_changed_metadata_text_is_caught_by_verify_and_refused_by_the_readers(tmp_path):
+    """26.7: flips in bench_resolved, the bench, the protocol or the plan changed what lab fit and lab
+    report read, and --verify called the file intact (HDF5 checksums samples, not attributes)."""
+    from lab import api
+    from lab.runfile import RunFileError, bench_resolved, verify
+
+    path = Path(api.run("gripper_holds", out=tmp_path / "runs").path)
+    assert verify(path) == []
+    for name in ("bench_resolved", "protocol", "bench", "plan/segments"):
+        bad = tmp_path / f"{name.replace('/', '_')}.h5"
+        bad.write_bytes(path.read_bytes())
+        with h5py.File(bad, "r+") as f:
+            if name == "plan/segments":
+                d = f[name]
+                row = d[0]
+                row["duration"] = row["duration"] + 1.0  # one segment a second longer
+                d[0] = row
+            else:
+                f.attrs[name] = str(f.attrs[name]).replace("0", "1", 1)
+        assert any(p.startswith(name) for p in verify(bad)), name
+        if name == "bench_resolved":
+            with h5py.File(bad, "r") as f, pytest.raises(RunFileError, match="not trusted"):
+                bench_resolved(f, bad)

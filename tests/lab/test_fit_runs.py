@@ -21,6 +21,7 @@ from analysis.measure_fit import fit_readings
 from lab.analysis_io import measurement_points
 from lab.config import BENCHES, DEFAULT_BENCH, bench_from_toml
 from lab.preflight import validate
+from lab.recorder import metadata_digests
 from protocols.load import ProtocolError, library_protocol, protocol_from_toml
 from tests.support.runs import lab_run_in_process
 from tests.support.served import lab_command
@@ -97,6 +98,7 @@ def test_lab_fit_never_reads_the_simulated_truth(prior_off, tmp_path):
         del res["sim"]["truth"]
         h.attrs["bench_resolved"] = json.dumps(res)
         h.attrs["bench"] = "\n".join(ln for ln in h.attrs["bench"].splitlines() if "truth" not in ln)
+        h.attrs["metadata_sha256"] = json.dumps(metadata_digests(h))  # an edit on purpose, sealed again
     _, da = fit_json(a, "--no-write", "--no-profile")
     _, db = fit_json(b, "--no-write", "--no-profile")
     assert da["parameters"] == db["parameters"] and da["nuisance"] == db["nuisance"]
