@@ -114,6 +114,8 @@ class Recorder:
             if self.path.exists():
                 raise FileExistsError(f"{self.path}: exists; a run file is never overwritten") from None
             raise OSError(f"{self.path}: cannot create ({exc})") from None
+        st = os.stat(self.path)
+        self._identity = (st.st_dev, st.st_ino)  # the file the path must keep naming (flush checks it)
         a = self.f.attrs
         a["schema_version"] = SCHEMA_VERSION
         a["software_version"] = __version__
@@ -215,11 +217,22 @@ class Recorder:
     def flush(self) -> None:
         if self.broken:
             raise RecorderError(f"{self.path}: not writable ({self.broken})")
+        if not self._still_there():  # writing on would only fill a file nobody can open
+            self.broken = "the run file was deleted or moved while the run was writing it"
+            raise RecorderError(f"{self.path}: {self.broken}")
         try:
             self._flush()
         except Exception as exc:  # noqa: BLE001 - any HDF5 write failure: mark broken, report once
             self.broken = f"{type(exc).__name__}: {exc}"
             raise RecorderError(f"{self.path}: {self.broken}") from None
+
+    def _still_there(self) -> bool:
+        """The path still names the file being written (not deleted, moved or replaced)."""
+        try:
+            st = os.stat(self.path)
+        except OSError:
+            return False
+        return (st.st_dev, st.st_ino) == self._identity
 
     def _flush(self) -> None:
         self._pack()

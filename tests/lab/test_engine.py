@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 import signal
+import time
 import tracemalloc
 
 import h5py
@@ -285,3 +287,12 @@ def test_a_changed_metadata_text_is_caught_by_verify_and_refused_by_the_readers(
         if name == "bench_resolved":
             with h5py.File(bad, "r") as f, pytest.raises(RunFileError, match="not trusted"):
                 bench_resolved(f, bad)
+
+
+def test_an_output_folder_deleted_mid_run_is_a_write_error_at_0_V(tmp_path):
+    """26.6: `--out` deleted mid-run lost the whole run, and the command said bad input (exit 2)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    gone = At(15, lambda: (shutil.rmtree(out), time.sleep(0.6)))  # past the recorder's 0.5 s flush interval
+    res, path = execute(tmp_path, name="out/run.h5", subscribers=(gone,), safe=True)
+    assert res.status == "failed" and res.stop_kind == "write_error" and "deleted or moved" in res.reason
