@@ -12,7 +12,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Iterable
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 __all__ = ["Table", "Finite", "Positive", "NonNegative", "Whole", "Name", "problem_lines", "message"]
 
@@ -34,7 +34,19 @@ Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 # a count: 10 or 10.0 (TOML writes 1e6 as a float), never 2.5, "10" or true
 Whole = Annotated[int, BeforeValidator(_no_bool_or_text), Field(strict=False)]
-Name = Annotated[str, Field(min_length=1)]
+def control_characters(text: str, allowed: str = "") -> str | None:
+    """Why ``text`` cannot be stored as a name (a NUL or another control character), or None."""
+    bad = sorted({c for c in text if (ord(c) < 32 or ord(c) == 127) and c not in allowed})
+    return f"control character(s) {', '.join(repr(c) for c in bad)} not allowed" if bad else None
+
+
+def _printable(text: str) -> str:
+    if (why := control_characters(text)) is not None:
+        raise ValueError(why)
+    return text
+
+
+Name = Annotated[str, Field(min_length=1), AfterValidator(_printable)]  # no NUL: HDF5 strings cannot hold one
 
 
 def message(e: dict[str, Any], known: Iterable[str] | None = None) -> str:

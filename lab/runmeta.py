@@ -61,6 +61,7 @@ def run_meta(cfg: BenchConfig, given: dict | None = None) -> dict:
     """The run's sample, operator, note and tags: the bench's ``[meta]`` with ``given`` (the command
     line's or the API's) over it; tags are added to the bench's. An unknown key is an error."""
     from analysis.errors import InputError
+    from analysis.inputs import control_characters
 
     given = dict(given or {})
     unknown = sorted(set(given) - set(META_KEYS))
@@ -76,6 +77,10 @@ def run_meta(cfg: BenchConfig, given: dict | None = None) -> dict:
     tags = given.get("tags") or []
     if isinstance(tags, str) or not all(isinstance(t, str) and t for t in tags):
         raise InputError(f"meta.tags: must be a list of non-empty strings, got {tags!r}")
+    for k, v in [("sample", out["sample"]), ("operator", out["operator"]), ("note", out["note"]),
+                 *(("tags", t) for t in tags)]:
+        if (why := control_characters(v, allowed="\n\t" if k == "note" else "")) is not None:
+            raise InputError(f"meta.{k}: {v!r}: {why}")
     out["tags"] = list(dict.fromkeys([*out["tags"], *tags]))
     return out
 

@@ -203,3 +203,16 @@ def test_a_named_trek_10_40a_fixes_the_gain_and_the_stop_caps_cannot_hide_it(tmp
         with pytest.raises(ProtocolError, match=f"stop.{key.split()[0]}"):
             protocol_from_toml('[protocol]\nkind = "step_hold"\nname = "x"\n[hold]\nvoltages = [4000.0]\nhold = 1.0\n'
                                f'rest = 0.0\nsample_rate = 10.0\n[stop]\n{key}\n', "p.toml")
+
+
+def test_a_nul_in_a_name_is_refused_before_any_file_is_made(tmp_path):
+    """26.8: a NUL in the protocol's name was a traceback (HDF5 strings hold no NUL) and left a stub .h5."""
+    from lab import api
+    from protocols.load import ProtocolError, protocol_from_toml
+
+    with pytest.raises(ProtocolError, match="protocol.name: control character"):
+        protocol_from_toml('[protocol]\nkind = "step_hold"\nname = "a\\u0000b"\n[hold]\nvoltages = [1000.0]\n'
+                           "hold = 1.0\nrest = 0.0\nsample_rate = 10.0\n", "p.toml")
+    with pytest.raises(ValueError, match="meta.sample: .*control character"):
+        api.run("gripper_holds", out=tmp_path / "runs", meta={"sample": "S\x0017"})
+    assert not (tmp_path / "runs").exists()
