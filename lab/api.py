@@ -70,7 +70,7 @@ class _NoOperator:
 def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path = "runs", meta: dict | None = None,
         arm: bool = False, operator: Callable[[float], None] | Any | None = None,
         subscribers: Sequence | Callable[[Any, list], Sequence] = (), confirm: Callable[[Any], bool] | None = None,
-        warn: Callable[[str], None] | None = None) -> RunResult:
+        warn: Callable[[str], None] | None = None, unmonitored: bool = False) -> RunResult:
     """Run ``protocol`` (a file or a shipped protocol's name) on ``bench`` (default: the embedded
     simulated bench); the run file goes to ``out``.
 
@@ -80,7 +80,9 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     an :class:`lab.operator.Operator`; on hardware without one, a prompt stops the run safely.
     ``subscribers``: objects with ``on_sample(dict)`` / ``on_event(t, message)`` (progress, the live
     window), or a function of (protocol, plan) returning them, called once pre-flight has passed.
-    ``warn``: called with each pre-flight note (they are also in the result).
+    ``warn``: called with each pre-flight note (they are also in the result). ``unmonitored``: a
+    hardware bench without amplifier monitors is refused unless it is True (the command line:
+    ``--unmonitored``); it is recorded in the run file.
     """
     from drivers.errors import SafetyError
     from lab.preflight import validate
@@ -100,9 +102,15 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     cfg = load_bench(None if bench is None else str(bench))
     run_meta(cfg, meta)  # a bad meta is refused before anything is opened
     plan, warnings = validate(proto, cfg.limits, str(ppath))
-    if cfg.kind == "hardware" and cfg.acquisition is None and cfg.monitors.get("kind", "none") == "none":
-        warnings.append("this bench has no amplifier monitors: breakdown and current trips cannot be detected, "
-                        "so the run goes on to the protocol's end (the amplifier's own protection still acts)")
+    blind = cfg.kind == "hardware" and cfg.acquisition is None and cfg.monitors.get("kind", "none") == "none"
+    if blind and not unmonitored:
+        raise SafetyError(f"{cfg.path}: [monitors] kind = \"none\": without the amplifier's monitors a breakdown, an "
+                          "amplifier trip, a current trip and a wrong gain cannot be detected, and the run goes on to "
+                          "the protocol's end (only the amplifier's own protection acts); give --unmonitored "
+                          "(unmonitored=True) to accept that")
+    if blind:
+        warnings.append("running without amplifier monitors (--unmonitored): breakdown, trips and a wrong gain go "
+                        "undetected")
     for w in warnings:
         if warn is not None:
             warn(w)
@@ -122,7 +130,8 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
             hand = rig.operator.fn
             rig.operator = CallbackOperator(lambda d: (operator(d), hand(d)))
     try:
-        recorder = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities, meta), clock_kind=cfg.clock,
+        recorder = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities, meta, unmonitored=blind),
+                            clock_kind=cfg.clock,
                             plan=plan)
         subs = subscribers(proto, plan) if callable(subscribers) else subscribers
         result = run_engine(proto, plan, rig, recorder, armed=True, subscribers=tuple(subs))

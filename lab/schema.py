@@ -39,7 +39,8 @@ ROOT_ATTRS: tuple[Field, ...] = (
           "JSON object name -> digest, written at the start; `lab inspect --verify`, `lab fit` and `lab report` "
           "check it"),
     Field("acquisition", "", "str", "how the samples were timed, JSON: `clock` `daq` (every sample on the DAQ's "
-          "sample clock at `rate` S/s, read in blocks of `block` s) or `software` (polled); `protocol_rate`"),
+          "sample clock at `rate` S/s, read in blocks of `block` s) or `software` (polled); `protocol_rate`; "
+          "`unmonitored_acknowledged` (a hardware bench without monitors, run with `--unmonitored`)"),
     Field("flush_interval", "s", "f8", "samples reach the disk at least this often"),
     Field("writer_pid", "", "i8", "process id of the writer (inspect uses it to tell running from interrupted)"),
     Field("writer_host", "", "str", "host name of the writer"),

@@ -23,6 +23,8 @@ def add_parser(sub) -> None:
     p.add_argument("--bench", help="bench TOML file (default: the embedded simulated bench)")
     p.add_argument("--out", default="runs", help="directory for the run file (default: ./runs)")
     p.add_argument("--arm", action="store_true", help="energise real hardware without the typed confirmation")
+    p.add_argument("--unmonitored", action="store_true",
+                   help="accept a hardware bench without amplifier monitors (breakdown, trips, a wrong gain undetected)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--live", action="store_true", help="show the live window (pyqtgraph) during the run")
     p.add_argument("--sample", help="the specimen's id, stored with the run (over the bench's [meta] sample)")
@@ -113,7 +115,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         res = run(args.protocol, args.bench, args.out, meta=meta, arm=args.arm, subscribers=start,
                   operator=ConsoleOperator, confirm=lambda cfg: _confirm_arm(cfg, args),
-                  warn=lambda w: print(f"note: {w}", file=sys.stderr))
+                  warn=lambda w: print(f"note: {w}", file=sys.stderr), unmonitored=args.unmonitored)
     finally:
         for sub in opened:
             if hasattr(sub, "proc"):  # the live window: it stays open, saying how the run ended

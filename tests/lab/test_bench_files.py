@@ -164,8 +164,8 @@ def test_ctrl_d_or_ctrl_c_at_the_arm_prompt_is_a_clean_refusal(tmp_path, key):
                      'address = "TCPIP0::127.0.0.1::9::SOCKET"\n[laser]\nport = "/dev/null"\n'
                      '[actuator]\npreset = "table1"\nshear_modulus = 15e3\nspring_rate = 200.0\n')
     r = subprocess.run([sys.executable, "-c", PTY_DRIVER, str(key), *lab_command(), "run", "gripper_holds", "--bench",
-                        str(bench), "--out", str(tmp_path / "runs"), "--quiet"], capture_output=True, text=True,
-                       timeout=150)
+                        str(bench), "--out", str(tmp_path / "runs"), "--quiet", "--unmonitored"],
+                       capture_output=True, text=True, timeout=150)
     assert r.returncode == 2 and "not armed" in r.stdout and "Traceback" not in r.stdout, r.stdout
     assert not (tmp_path / "runs").exists()
 
@@ -216,3 +216,13 @@ def test_a_nul_in_a_name_is_refused_before_any_file_is_made(tmp_path):
     with pytest.raises(ValueError, match="meta.sample: .*control character"):
         api.run("gripper_holds", out=tmp_path / "runs", meta={"sample": "S\x0017"})
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_hardware_bench_without_monitors_needs_an_explicit_acknowledgement(tmp_path):
+    """26.3: without monitors a wrong gain, a breakdown or a trip goes unseen; that is now a choice."""
+    from drivers.errors import SafetyError
+    from lab import api
+
+    with pytest.raises(SafetyError, match="(?s)monitors.*wrong gain.*--unmonitored"):
+        api.run("gripper_holds", bench=BENCHES / "example_hardware.toml", out=tmp_path, arm=True)
+    assert not list(tmp_path.glob("*.h5"))

@@ -92,7 +92,7 @@ def wait_until(cond, timeout: float = 10.0) -> bool:
 
 def test_hardware_is_not_energised_without_arming(hardware):
     gen, bench, proto, out = hardware
-    p = start(bench, proto, out)
+    p = start(bench, proto, out, "--unmonitored")
     _, err = p.communicate(timeout=60)
     assert p.returncode == 2 and "--arm" in err.decode() and "Traceback" not in err.decode()
     assert not gen.ch[1].output and not any("APPL" in c or "OUTP1 ON" in c for c in gen.log)
@@ -101,7 +101,7 @@ def test_hardware_is_not_energised_without_arming(hardware):
 
 def test_kill_9_loses_at_most_one_flush_and_the_watchdog_makes_it_safe(hardware):
     gen, bench, proto, out = hardware
-    p = start(bench, proto, out, "--arm")
+    p = start(bench, proto, out, "--arm", "--unmonitored")
     path = wait_for_samples(out, 60)  # 1 s of baseline and 2 kV
     assert wait_until(lambda: gen.ch[1].output and gen.ch[1].offset == pytest.approx(2.0))
     time.sleep(1.3)
@@ -124,7 +124,7 @@ def test_kill_9_loses_at_most_one_flush_and_the_watchdog_makes_it_safe(hardware)
 
 def test_sigterm_ends_aborted_and_safe(hardware):
     gen, bench, proto, out = hardware
-    p = start(bench, proto, out, "--arm")
+    p = start(bench, proto, out, "--arm", "--unmonitored")
     path = wait_for_samples(out, 40)
     assert wait_until(lambda: gen.ch[1].output)
     p.send_signal(signal.SIGTERM)

@@ -119,7 +119,7 @@ def test_a_generic_nexus_reader_finds_the_default_plot(folder):
 
 def test_hardware_is_refused_without_arm_and_nothing_is_made(tmp_path):
     with pytest.raises(SafetyError, match="arm=True"):
-        api.run("gripper_holds", bench=BENCHES / "example_hardware.toml", out=tmp_path)
+        api.run("gripper_holds", bench=BENCHES / "example_hardware.toml", out=tmp_path, unmonitored=True)
     assert not list(tmp_path.glob("*.h5"))
 
 
