@@ -32,7 +32,7 @@ from .acquisition import run_clocked
 from .guard import WatchdogLost
 from .interlocks import Interlock, InterlockMonitor
 from .operator import OperatorRefused
-from .recorder import Recorder, RecorderError
+from .recorder import Recorder, RecorderError, sidecar_path
 from .rig import Rig
 from .schema import LASER_STATE_CODES
 
@@ -219,7 +219,8 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
 
     stopped_on_laser = False
     try:
-        rig.arm(confirmed=armed, log_path=recorder.path.with_name(recorder.path.name + ".watchdog.log"))
+        rig.arm(confirmed=armed, log_path=recorder.path.with_name(recorder.path.name + ".watchdog.log"),
+                ending_path=sidecar_path(recorder.path))
         note("armed" + (f" (watchdog pid {rig.guard.pid})" if rig.guard is not None else ""))
         t0 = clock.now()
         if rig.acquisition is not None:  # every sample on the DAQ's clock, in blocks

@@ -40,9 +40,9 @@ class WatchdogLost(SafetyError):
 
 class Guard:
     def __init__(self, source: dict, log_path: str | Path | None = None, *, timeout: float = TIMEOUT,
-                 window: float = WINDOW, pass_fds: tuple[int, ...] = ()):
+                 window: float = WINDOW, pass_fds: tuple[int, ...] = (), ending_path: str | Path | None = None):
         spec = {"source": source, "run_pid": os.getpid(), "timeout": timeout, "window": window,
-                "log": str(log_path) if log_path else None,
+                "log": str(log_path) if log_path else None, "ending": str(ending_path) if ending_path else None,
                 "lock_fds": list(pass_fds) if os.name == "posix" else []}
         self.log_path = log_path
         self.lost: str | None = None

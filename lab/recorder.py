@@ -80,6 +80,32 @@ def sidecar_path(path: str | Path) -> Path:
     return p.with_name(p.name + ".status.json")
 
 
+SIDECAR_BYTES = 8192  # reserved for the sidecar before the run starts: a full disk can still take the ending
+
+
+def reserve_sidecar(path: Path) -> None:
+    """Make the sidecar now, blank (spaces: not JSON, so no reader takes it for an ending)."""
+    with open(path, "xb") as f:
+        f.write(b" " * SIDECAR_BYTES)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def write_sidecar(path: Path, record: dict) -> None:
+    """The ending, written into the reserved bytes in place (no new block needed), or a new file."""
+    data = (json.dumps(record, indent=1) + "\n").encode("utf-8")
+    if len(data) > SIDECAR_BYTES:
+        record = {**record, "reason": record["reason"][:SIDECAR_BYTES // 2]}
+        data = (json.dumps(record, indent=1) + "\n").encode("utf-8")
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, data)
+        os.ftruncate(fd, len(data))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def new_run_path(out_dir: str | Path, name: str) -> Path:
     """A fresh file name in out_dir from the time and the protocol's name."""
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:60] or "run"
@@ -116,6 +142,12 @@ class Recorder:
             raise OSError(f"{self.path}: cannot create ({exc})") from None
         st = os.stat(self.path)
         self._identity = (st.st_dev, st.st_ino)  # the file the path must keep naming (flush checks it)
+        try:
+            reserve_sidecar(sidecar_path(self.path))
+        except OSError as exc:
+            self.f.close()
+            self.path.unlink(missing_ok=True)
+            raise OSError(f"{sidecar_path(self.path)}: cannot reserve the ending's sidecar ({exc})") from None
         a = self.f.attrs
         a["schema_version"] = SCHEMA_VERSION
         a["software_version"] = __version__
@@ -303,6 +335,8 @@ class Recorder:
         self.ds, self.ev, self.st, self.serial = {}, {}, {}, {}
         if not stamped:
             self._sidecar(status, reason, stop_kind)
+        else:
+            sidecar_path(self.path).unlink(missing_ok=True)  # the file holds the ending: the reserve is not needed
         return stamped
 
     @property
@@ -316,6 +350,6 @@ class Recorder:
                   "n_samples_flushed": self.count,
                   "peak_command": self.peak_command, "run_file": str(self.path)}
         try:
-            sidecar_path(self.path).write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+            write_sidecar(sidecar_path(self.path), record)
         except OSError as exc:
             print(f"lab: could not record the ending of {self.path} ({exc}): {status}: {reason}", file=sys.stderr)

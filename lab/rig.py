@@ -193,13 +193,15 @@ class Rig:
         return self.source.changed_at() if self.source is not None else -math.inf
 
     # ---- arming and levels ----
-    def arm(self, confirmed: bool, log_path: str | Path | None = None) -> None:
+    def arm(self, confirmed: bool, log_path: str | Path | None = None, ending_path: str | Path | None = None) -> None:
         """Verify the source (high-impedance load, limits) and allow energising. Hardware needs
-        ``confirmed``, and a watchdog that has come up (its log goes to ``log_path``)."""
+        ``confirmed``, and a watchdog that has come up (its log goes to ``log_path``; the ending of a
+        run it has to end, to ``ending_path``)."""
         if self.cfg.kind == "hardware" and not confirmed:
             raise SafetyError("real hardware is energised only after an explicit arming step (--arm)")
         if self.cfg.kind == "hardware":
-            self.guard = Guard(self.source.watchdog_spec(), log_path, pass_fds=self.lock.fds if self.lock else ())
+            self.guard = Guard(self.source.watchdog_spec(), log_path, pass_fds=self.lock.fds if self.lock else (),
+                               ending_path=ending_path)
         self.heartbeat(COMMAND_GRACE)
         self.source.prepare(*self.amplifier.source_range)
         self.armed = True

@@ -113,7 +113,7 @@ def ending(f: h5py.File, path: str | Path) -> Ending:
     end = _text(st["end_time"][()]) if st is not None else ""
     kind = _text(st["stop_kind"][()]) if st is not None and "stop_kind" in st else ""
     side = sidecar_path(path)
-    if side.exists():
+    if status in ("running", "?") and side.exists():  # the file could not take its ending, or never got it
         try:
             rec = json.loads(side.read_text(encoding="utf-8"))
             status, reason, end = str(rec["status"]), str(rec["reason"]), str(rec.get("end_time", ""))

@@ -128,6 +128,25 @@ def _hold_locks(fds: list[int], log: Log) -> None:
             log(f"could not record the watchdog as the lock's holder: {exc}")
 
 
+def _stamp(path: str | None, reason: str, safe: bool, log: Log) -> None:
+    """Write the ending of the run it ended into the run's reserved sidecar (the run file's own status
+    stays `running`: its writer is dead, and readers take the sidecar for such a file)."""
+    if not path:
+        return
+    from lab.recorder import write_sidecar  # inside the isolated interpreter, after the safe state
+
+    record = {"status": "interrupted", "stop_kind": "watchdog",
+              "reason": f"the watchdog ended the run: {reason}; safe state "
+                        + ("confirmed by the watchdog" if safe else "NOT CONFIRMED")
+                        + "; samples up to the last flush are in the file",
+              "end_time": datetime.now(timezone.utc).isoformat(timespec="milliseconds")}
+    try:
+        write_sidecar(Path(path), record)
+        log(f"ending written to {path}")
+    except OSError as exc:
+        log(f"could not write the ending to {path}: {exc}")
+
+
 def _read_lines(stream, q: queue.Queue) -> None:
     while True:
         try:
@@ -193,6 +212,7 @@ def main(argv: list[str]) -> int:
         _hold_locks(list(spec.get("lock_fds", [])), log)
         safe_now = make_safe(safe, log, window, give_up=released.is_set)
         _reap_run(run_pid, log)
+        _stamp(spec.get("ending"), reason, safe_now, log)
         return 0 if safe_now else 1
 
 

@@ -21,7 +21,7 @@ import pytest
 
 from lab.config import BENCHES
 from lab.locks import LOCK_DIR, holder
-from lab.runfile import open_run, read_samples, summarise, verify
+from lab.runfile import ending, open_run, read_samples, summarise, verify
 from protocols.load import library_protocol
 from tests.support.runs import RAMP
 from tests.support.served import ENERGISED, HOLD, SIM_BENCH, Run, ServedRig, lab_command, protocol
@@ -435,3 +435,20 @@ def test_a_slow_but_healthy_meter_reply_does_not_get_the_run_killed(tmp_path):
         assert abs(rig.output_now()) <= 1.0
     finally:
         rig.close()
+
+
+def test_a_run_the_watchdog_ended_has_its_ending_recorded(rig, tmp_path):
+    """26.6: a SIGSTOPped run's ending existed only in the watchdog's log; the watchdog now writes it
+    into the sidecar the run reserved before arming."""
+    run = Run(rig, protocol(tmp_path, HOLD))
+    energised(rig, run)
+    run.kill(signal.SIGSTOP)
+    run.wait()
+    log = run.file().with_name(run.file().name + ".watchdog.log")
+    end = time.monotonic() + 20
+    while "ending written" not in log.read_text() and time.monotonic() < end:  # after the safe state
+        time.sleep(0.05)
+    with open_run(run.file()) as f:
+        e = ending(f, run.file())
+    assert e.status == "interrupted" and e.stop_kind == "watchdog" and "the watchdog ended the run" in e.reason
+    assert "safe state confirmed by the watchdog" in e.reason and abs(rig.output_now()) <= 1.0
