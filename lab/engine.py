@@ -221,8 +221,9 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
     try:
         rig.arm(confirmed=armed, log_path=recorder.path.with_name(recorder.path.name + ".watchdog.log"),
                 ending_path=sidecar_path(recorder.path))
-        note("armed" + (f" (watchdog pid {rig.guard.pid})" if rig.guard is not None else ""))
         t0 = clock.now()
+        recorder.mark_time_zero()
+        note("armed" + (f" (watchdog pid {rig.guard.pid})" if rig.guard is not None else ""))
         if rig.acquisition is not None:  # every sample on the DAQ's clock, in blocks
             run_clocked(plan, rig, recorder, monitor, note_at, sig, subscribers, t0, ask_operator)
             plan = []

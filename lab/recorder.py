@@ -243,6 +243,10 @@ class Recorder:
         """One cross-check reading of the laser's serial link (hardware-clocked runs)."""
         self._sbuf.append((t, displacement, state))
 
+    def mark_time_zero(self) -> None:
+        """Records the wall time of sample time 0: arming comes between `start_time` and it."""
+        self.st["time_zero"][()] = utc_now().encode()
+
     def event(self, t: float, message: str) -> None:
         self._ebuf.append((t, message))
 

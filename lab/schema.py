@@ -58,6 +58,8 @@ STATUS: tuple[Field, ...] = (
     Field("reason", "", f"S{REASON_BYTES}", "why the run ended (a protocol's end, a stop criterion, an interlock, "
           "an error), UTF-8"),
     Field("end_time", "", "S40", "ISO 8601, UTC (empty while running or after a crash)"),
+    Field("time_zero", "", "S40", "ISO 8601, UTC: the wall time at sample time 0, taken once the run is armed "
+          "(empty if it never started)"),
     Field("n_samples", "", "i8", "samples written (set at the end)"),
     Field("peak_command", "V", "f8", "largest voltage command of the run (set at the end)"),
     Field("stop_kind", "", "S24", "why the run stopped, one of STOP_KINDS (below)"),

@@ -106,7 +106,7 @@ def test_kill_9_loses_at_most_one_flush_and_the_watchdog_makes_it_safe(hardware)
     assert wait_until(lambda: gen.ch[1].output and gen.ch[1].offset == pytest.approx(2.0))
     time.sleep(1.3)
     with open_run(path) as f:
-        started = f.attrs["start_time"]
+        started = f["status/time_zero"][()].decode()
         flush = float(f.attrs["flush_interval"])
     t_kill = time.time()
     os.kill(p.pid, signal.SIGKILL)
