@@ -3,9 +3,11 @@
 Talks to a pyvisa resource it is given (``write``, ``query``, ``timeout``), so it runs on a real
 instrument (VXI-11 or the 5025 socket) and on the simulator alike.
 
-Safety, before any level: output off, voltage limits off, output load set to high impedance and
-read back (the 50 Ω default doubles the real voltage into the Trek's input; at 1000 V/V, "5 V"
-becomes 10 kV), limits set to the bench's source range and switched on, error queue drained. Every
+Safety, before any level: output off, ``*RST`` (a previous user's sum, modulation or inverted
+polarity would change the real output behind the levels' back: each dialect reads them back off),
+voltage limits off, output load set to high impedance and read back (the 50 Ω default doubles the
+real voltage into the Trek's input; at 1000 V/V, "5 V" becomes 10 kV), DC at 0 V, limits set to
+the bench's source range and switched on, error queue drained. Every
 level the driver sends is also checked in software against that range. :meth:`safe_state` works
 from any state and never raises.
 
@@ -36,8 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DeviceError, GarbledReply, InstrumentError, SafetyError
+from .errors import DeviceError, GarbledReply, InstrumentError, InstrumentTimeout, SafetyError
 from .visa import visa_call
+
+RESYNC_TIMEOUT_MS = 50  # after a timeout, a late reply still in flight is read and dropped within this
 
 PIECE_POINTS = 4000  # points of a level's piece (its arbitrary waveform)
 PIECE_EDGE = 0.02  # s a piece takes to rise from 0 V to its level, and to fall back
@@ -68,6 +72,10 @@ class Dialect:
     limits: bool
     arb: bool
     colon: str = ""  # Rigol prefers a leading ':'
+    # queries (``{s}``: source prefix, ``{o}``: output) whose answer must start with the given text after
+    # ``*RST``: a previous user's modulation, sum or inverted polarity would change the real output
+    # while every level the driver reads back looks right
+    reset_checks: tuple[tuple[str, str], ...] = ()
 
     def src(self, ch: int) -> str:
         return f"{self.colon}SOUR{ch}:" if self.channels > 1 else f"{self.colon}SOUR:"
@@ -77,19 +85,24 @@ class Dialect:
 
 
 DIALECTS = {
-    "33500": Dialect("Keysight 33500B", 2, limits=True, arb=True),
-    "33210": Dialect("Keysight 33210A/33220A", 1, limits=False, arb=False),
-    "DG1000Z": Dialect("Rigol DG1000Z", 2, limits=False, arb=False, colon=":"),
+    "33500": Dialect("Keysight 33500B", 2, limits=True, arb=True,
+                     reset_checks=(("{o}:POL?", "NORM"), ("{s}SUM:STAT?", "0"), ("{s}AM:STAT?", "0"),
+                                   ("{s}FM:STAT?", "0"), ("{s}PM:STAT?", "0"))),
+    "33210": Dialect("Keysight 33210A/33220A", 1, limits=False, arb=False, reset_checks=(("{o}:POL?", "NORM"),)),
+    "DG1000Z": Dialect("Rigol DG1000Z", 2, limits=False, arb=False, colon=":",
+                       reset_checks=(("{o}:POL?", "NORM"),)),
 }
 
 
 def detect_dialect(idn: str) -> Dialect:
+    """The dialect a model speaks. The 33120A (no OUTPut ON/OFF, `BM:` bursts) and the DG1022 without
+    a Z (another command set) are refused: their output could not be switched off as this driver does."""
     model = idn.split(",")[1].strip().upper() if idn.count(",") >= 1 else ""
     if model.startswith(("335", "336")):
         return DIALECTS["33500"]
-    if model.startswith(("3321", "3322", "3312")):
+    if model.startswith(("3321", "3322")):
         return DIALECTS["33210"]
-    if model.startswith("DG1"):
+    if model.startswith("DG10") and model.endswith("Z"):
         return DIALECTS["DG1000Z"]
     raise InstrumentError(f"function generator {idn!r}: no known SCPI dialect (33500B, 33210A/33220A, DG1000Z)")
 
@@ -99,6 +112,7 @@ class FunctionGenerator:
 
     def __init__(self, resource, channel: int = 1, dialect: Dialect | None = None):
         self.res = resource
+        self._stale = False
         self.channel = channel
         self.idn = self.query("*IDN?")
         self.dialect = dialect or detect_dialect(self.idn)
@@ -111,18 +125,32 @@ class FunctionGenerator:
 
     # ---- transport ----
     def _call(self, fn, cmd: str):
-        return visa_call("generator", fn, cmd)
+        if self._stale:
+            self._resync()
+        try:
+            return visa_call("generator", fn, cmd)
+        except InstrumentTimeout:
+            self._stale = True  # its reply may still come, and would answer the next query
+            raise
+
+    def _resync(self) -> None:
+        """Discard a late reply to a query that timed out, so it cannot answer the next one."""
+        self._stale = False
+        was = self.res.timeout
+        try:
+            self.res.timeout = RESYNC_TIMEOUT_MS
+            for _ in range(64):
+                self.res.read()
+        except Exception:  # noqa: BLE001 - nothing (more) to read is the expected way out
+            pass
+        finally:
+            self.res.timeout = was
 
     def write(self, cmd: str) -> None:
         self._call(self.res.write, cmd)
 
     def query(self, cmd: str) -> str:
         return str(self._call(self.res.query, cmd)).strip()
-
-    def sync(self) -> None:
-        """Wait until every command sent so far has been executed (*OPC?)."""
-        if self.query("*OPC?") != "1":
-            raise GarbledReply("generator: *OPC? did not answer 1")
 
     def query_float(self, cmd: str) -> float:
         text = self.query(cmd)
@@ -154,6 +182,9 @@ class FunctionGenerator:
         d, ch = self.dialect, self.channel
         self.v_low = self.v_high = None
         self.write(f"{d.outp(ch)} OFF")
+        self.write("*RST")  # a previous user's settings (sum, modulation, polarity, ...) gone; output off
+        self.write("*CLS")
+        self._check_reset()
         if d.limits:
             self.write(f"{d.src(ch)}VOLT:LIM:STAT OFF")
         self.write(f"{d.outp(ch)}:LOAD INF")
@@ -162,17 +193,27 @@ class FunctionGenerator:
             raise SafetyError(f"generator output load reads back {load:g} Ω, not high impedance: at that setting "
                               "the real voltage into the amplifier would be (R+50)/R times the programmed one; "
                               "refusing to arm")
+        self.write(f"{d.src(ch)}BURS:STAT OFF")  # burst mode would refuse FUNC DC
+        self.write(f"{d.src(ch)}FUNC DC")  # at 0 V before the limits: the power-on sine straddles 0 V
+        self.write(f"{d.src(ch)}VOLT:OFFS 0")
         if d.limits:
             self.write(f"{d.src(ch)}VOLT:LIM:HIGH {v_high:.17g}")
             self.write(f"{d.src(ch)}VOLT:LIM:LOW {v_low:.17g}")
             self.write(f"{d.src(ch)}VOLT:LIM:STAT ON")
-        self.write(f"{d.src(ch)}BURS:STAT OFF")  # a unit left in burst mode would refuse FUNC DC
-        self.write(f"{d.src(ch)}FUNC DC")
-        self.write(f"{d.src(ch)}VOLT:OFFS 0")
         self.check_errors("prepare")
         self.v_low, self.v_high = v_low, v_high
         self._function = "DC"
         self.output_is_on = False
+
+    def _check_reset(self) -> None:
+        """After ``*RST``: every setting that would change the output behind the levels' back is off."""
+        s, o = self.dialect.src(self.channel), self.dialect.outp(self.channel)
+        for q, want in self.dialect.reset_checks:
+            cmd = q.format(s=s, o=o)
+            got = self.query(cmd)
+            if not got.upper().startswith(want):
+                raise SafetyError(f"generator: {cmd} answers {got!r} after *RST, not {want!r}: the output would "
+                                  "not be the programmed waveform; refusing to arm")
 
     def _check_level(self, *volts: float) -> None:
         if self.v_low is None or self.v_high is None:
@@ -192,7 +233,7 @@ class FunctionGenerator:
             self.write(f"{s}FUNC DC")
             self._function = "DC"
         self.write(f"{s}VOLT:OFFS {volts:.17g}")
-        self.sync()
+        self.check_errors("DC level")
 
     def sine(self, freq: float, v_low: float, v_high: float) -> None:
         """A sine between v_low and v_high (e.g. 0-6 V for a 0-6 kV drive), set up with the output
@@ -278,22 +319,21 @@ class FunctionGenerator:
         self.write(f"{s}VOLT:{'HIGH' if volts >= 0 else 'LOW'} {volts:.17g}")
 
     def trigger(self) -> None:
-        self.write("*TRG")
-        self.sync()
-
-    def retrigger(self) -> None:
-        """Play the armed burst again (a piece that has ended). The error query after ``*TRG`` returns
-        once the trigger has executed (commands run in order), not when the burst ends, as ``*OPC?``
-        may (the 33120A guide says it waits for the burst)."""
+        """Play the armed burst (again, for a piece that has ended). Synchronised by the error query,
+        which returns once the trigger has executed; never by ``*OPC?``, which waits for the whole
+        burst (33120A guide; PyMeasure's 33500 driver polls it for the burst's end), and would hold
+        every later command, the safe state's among them, until the burst ends."""
         self.write("*TRG")
         self.check_errors("trigger")
+
+    retrigger = trigger
 
     def output(self, on: bool) -> None:
         """Switch the output relay. Turning it on is refused until prepare() has verified the load."""
         if on and self.v_low is None:
             raise SafetyError("generator: prepare() must come before the output is switched on")
         self.write(f"{self.dialect.outp(self.channel)} {'ON' if on else 'OFF'}")
-        self.sync()
+        self.check_errors(f"output {'on' if on else 'off'}")
         self.output_is_on = on
 
     def safe_state(self) -> list[str]:
@@ -302,7 +342,8 @@ class FunctionGenerator:
         s, o = self.dialect.src(self.channel), self.dialect.outp(self.channel)
         self._function = "DC"
         self.output_is_on = False
-        for cmd in (f"{o} OFF", f"{s}BURS:STAT OFF", f"{s}FUNC DC", f"{s}VOLT:OFFS 0", f"{o} OFF", "*OPC?"):
+        for cmd in (f"{o} OFF", f"{s}BURS:STAT OFF", f"{s}FUNC DC", f"{s}VOLT:OFFS 0", f"{o} OFF",
+                    f"{self.dialect.colon}SYST:ERR?"):  # the query: the commands have executed (not *OPC?)
             try:
                 if cmd.endswith("?"):
                     self.query(cmd)

@@ -130,6 +130,8 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
             hand = rig.operator.fn
             rig.operator = CallbackOperator(lambda d: (operator(d), hand(d)))
     try:
+        if refused := rig.cannot_play(plan):
+            raise SafetyError(f"{ppath}: the source cannot play this plan, refused before arming: " + "; ".join(refused))
         recorder = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities, meta, unmonitored=blind),
                             clock_kind=cfg.clock,
                             plan=plan)

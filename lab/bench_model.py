@@ -144,12 +144,19 @@ class NidaqmxMonitors(Monitors):
         return [f"daq:{self.device}/{self.voltage_channel}", f"daq:{self.device}/{self.current_channel}"]
 
 
+MeterChannel = Annotated[str, Field(pattern=r"^[0-9]{3,4}$")]  # slot and channel, e.g. "101"
+
+
 class ScpiMonitors(Monitors):
     kind: Literal["scpi"]
     address: Name
-    voltage_channel: Name = "101"
-    current_channel: Name = "102"
+    voltage_channel: MeterChannel = "101"
+    current_channel: MeterChannel = "102"
     visa_library: Name = "@py"
+
+    def problems(self, hardware: bool) -> list[str]:
+        same = self.voltage_channel == self.current_channel
+        return [f"monitors.current_channel: {self.current_channel} is also the voltage channel"] if same else []
 
     def lock_keys(self) -> list[str]:
         return [self.address]

@@ -193,6 +193,10 @@ class Rig:
         return self.source.changed_at() if self.source is not None else -math.inf
 
     # ---- arming and levels ----
+    def cannot_play(self, plan: list[Segment]) -> list[str]:
+        """What in ``plan`` the opened source cannot play: its model is known only once it answers."""
+        return self.source.cannot_play(plan) if self.source is not None else []
+
     def arm(self, confirmed: bool, log_path: str | Path | None = None, ending_path: str | Path | None = None) -> None:
         """Verify the source (high-impedance load, limits) and allow energising. Hardware needs
         ``confirmed``, and a watchdog that has come up (its log goes to ``log_path``; the ending of a

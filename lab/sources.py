@@ -107,6 +107,10 @@ class Source:
         raise NotImplementedError
     def close(self) -> None: ...
 
+    def cannot_play(self, plan: list[Segment]) -> list[str]:
+        """What in ``plan`` this source, as opened, cannot play (checked before arming)."""
+        return []
+
 
 @source_kind("generator")
 class GeneratorSource(Source):
@@ -128,6 +132,16 @@ class GeneratorSource(Source):
         address = sim.generator_address if sim is not None else src["address"]
         return cls(address, src["channel"], src.get("visa_library", "@py"), max_unattended=src.get("max_unattended"),
                    clock=clock)
+
+    def cannot_play(self, plan: list[Segment]) -> list[str]:
+        if self.gen.dialect.arb:
+            return []
+        why = [f"{seg.label}: {'a continuous ramp' if seg.kind == 'waveform' else 'a sine from a raised low level'} "
+               "is played as an arbitrary waveform" for seg in plan
+               if seg.kind == "waveform" or (seg.kind == "sine" and seg.ramp > 0)]
+        if self.max_unattended is not None and any(seg.kind == "level" and seg.level != 0 for seg in plan):
+            why.append("source.max_unattended: levels are played as arbitrary-waveform pieces")
+        return [f"{w}, which this driver cannot load into the {self.gen.dialect.name} ({self.identity})" for w in why]
 
     def _connect(self) -> FunctionGenerator:
         return FunctionGenerator(open_resource(self.address, self.visa_library), channel=self.channel)

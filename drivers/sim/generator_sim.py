@@ -5,9 +5,24 @@ models what matters for safety: the output-load setting (50 Ω by default; into 
 high-impedance input the real voltage is (R + 50)/R times the programmed one, twice at 50 Ω),
 voltage limits (a level beyond them is clipped and queues "Settings conflict"; the load cannot be
 changed while limits are on), burst and arbitrary-waveform playback, and the level the output
-rests at afterwards. It leaves out: the output's own rise time and filters, sweep/modulation, and
-every function but DC, SIN and ARB. Like the instruments, ``APPLy`` switches the output on and a
-new function plays at once on an open output.
+rests at afterwards. Like the instruments, ``APPLy`` switches the output on and a new function
+plays at once on an open output.
+
+From the manuals (see ``../shared/notes/manuals.md`` for the pages):
+- ``*OPC?`` answers when a triggered burst is complete (33120A User's Guide p.168; PyMeasure's
+  33500/33220A drivers poll it for a burst's end), and the instrument executes commands in order:
+  every command after it, from any connection, waits until it answers (the worst case; whether a
+  second connection is held is not documented).
+- ``FUNC DC`` is refused in burst mode (33500 web help, BURSt subsystem).
+- a high level set below the low one (or the reverse) moves the other by 1 mV and queues an error
+  (33500 guide pp.216, 324).
+- the instrument keeps its state across connections; ``*RST`` restores the defaults (50 Ω, limits
+  off, output off, no sum, modulation or inverted polarity). ``OUTP:POL INV`` inverts the waveform
+  about its offset, ``SUM:STAT ON`` adds ``SUM:AMPL`` percent of the amplitude at ``SUM:INT:FREQ``,
+  ``AM:STAT ON`` modulates the amplitude fully at ``AM:INT:FREQ`` (the 33600A settings dump lists
+  them as instrument state); FM and PM are kept as state only.
+It leaves out: the output's own rise time and filters, sweeps, and every function but DC, SIN and
+ARB; each dialect's own syntax (it parses every one).
 """
 
 from __future__ import annotations
@@ -29,7 +44,9 @@ LONG = {"SOURCE": "SOUR", "OUTPUT": "OUTP", "FUNCTION": "FUNC", "FREQUENCY": "FR
         "OFFSET": "OFFS", "LIMIT": "LIM", "BURST": "BURS", "STATE": "STAT", "NCYCLES": "NCYC",
         "TRIGGER": "TRIG", "SYSTEM": "SYST", "ERROR": "ERR", "APPLY": "APPL", "VOLATILE": "VOL",
         "CLEAR": "CLE", "SRATE": "SRAT", "FILTER": "FILT", "HIGH": "HIGH", "LOW": "LOW", "MODE": "MODE",
-        "UNIT": "UNIT", "LOAD": "LOAD", "DATA": "DATA", "ARBITRARY": "ARB", "PHASE": "PHAS"}
+        "UNIT": "UNIT", "LOAD": "LOAD", "DATA": "DATA", "ARBITRARY": "ARB", "PHASE": "PHAS",
+        "POLARITY": "POL", "AMPLITUDE": "AMPL", "INTERNAL": "INT"}
+MODULATIONS = ("SUM", "AM", "FM", "PM")
 
 
 @dataclass
@@ -51,8 +68,22 @@ class Channel:
     srate: float = 40e3
     triggered_at: float | None = None
     changed_at: float = 0.0
+    inverted: bool = False  # OUTP:POL INV
+    modulation: dict[str, bool] = field(default_factory=lambda: dict.fromkeys(MODULATIONS, False))
+    sum_ampl: float = 10.0  # percent of the amplitude
+    mod_freq: float = 100.0  # Hz, the internal sum/AM source
     arbs: dict[str, np.ndarray] = field(default_factory=dict)
     changes: dict[str, np.ndarray] = field(default_factory=dict)  # per arb: indices where its value changes
+
+    def burst_end(self) -> float | None:
+        """When the triggered burst in progress ends (None: none plays)."""
+        if not self.burst or self.triggered_at is None:
+            return None
+        if self.func == "SIN":
+            return self.triggered_at + self.ncycles / self.freq
+        if self.func == "ARB" and self.arb_name in self.arbs:
+            return self.triggered_at + self.arbs[self.arb_name].size * self.ncycles / self.srate
+        return None
 
     @property
     def factor(self) -> float:
@@ -75,7 +106,13 @@ class GeneratorSimulator(ScpiServer):
         self._visa_error_done = False
         self._dropped = False
         self.before_change: Callable[[], None] | None = None  # the bench integrates up to now first
+        self._parser = threading.Lock()  # one command at a time, whichever connection sent it
+        self._closing = threading.Event()
         super().__init__("scpi-sim")
+
+    def close(self) -> None:
+        self._closing.set()
+        super().close()
 
     def should_drop(self) -> bool:
         f = self.faults
@@ -89,7 +126,18 @@ class GeneratorSimulator(ScpiServer):
         """The real voltage at the output connector into a high-impedance load at time t."""
         with self._lock:
             c = self.ch[channel]
-            return self._level(c, t) * c.factor if c.output else 0.0
+            return self._shaped(c, t, self._level(c, t)) * c.factor if c.output else 0.0
+
+    @staticmethod
+    def _shaped(c: Channel, t: float, v: float) -> float:
+        """The level after polarity, sum and amplitude modulation (all off after ``*RST``)."""
+        if c.func == "DC":
+            return v
+        if c.modulation["AM"]:
+            v = c.offset + (v - c.offset) * 0.5 * (1 + math.sin(2 * math.pi * c.mod_freq * t))
+        if c.modulation["SUM"]:
+            v += c.sum_ampl / 100 * 0.5 * c.ampl * math.sin(2 * math.pi * c.mod_freq * t)
+        return 2 * c.offset - v if c.inverted else v
 
     def constant_until(self, t: float, channel: int = 1) -> float:
         """The time up to which the output keeps its value at ``t`` (until the next command): an
@@ -99,6 +147,8 @@ class GeneratorSimulator(ScpiServer):
             c = self.ch[channel]
             if not c.output or c.func == "DC":
                 return math.inf
+            if any(c.modulation.values()):
+                return t
             if c.func != "ARB" or c.arb_name not in c.arbs:
                 return t
             wave = c.arbs[c.arb_name]
@@ -149,19 +199,31 @@ class GeneratorSimulator(ScpiServer):
         if self.faults.visa_error_at is not None and not self._visa_error_done and self.clock() >= self.faults.visa_error_at:
             self._visa_error_done = True
             self.errors.append('-350,"Queue overflow"')
-        for cmd in filter(None, (c.strip() for c in line.split(";"))):
-            if self.before_change is not None and not cmd.split(" ")[0].endswith("?"):
-                self.before_change()  # the physics so far ran on the old settings
-            with self._lock:
-                self.log.append(cmd)
-                try:
-                    r = self._execute(cmd)
-                except (ValueError, IndexError, KeyError):
-                    self.errors.append(f'-100,"Command error; {cmd[:40]}"')
-                    r = None
-            if r is not None:
-                out.append(r)
+        with self._parser:
+            for cmd in filter(None, (c.strip() for c in line.split(";"))):
+                if self.before_change is not None and not cmd.split(" ")[0].endswith("?"):
+                    self.before_change()  # the physics so far ran on the old settings
+                if cmd.upper().startswith("*OPC?"):
+                    self._wait_for_bursts()
+                with self._lock:
+                    self.log.append(cmd)
+                    try:
+                        r = self._execute(cmd)
+                    except (ValueError, IndexError, KeyError):
+                        self.errors.append(f'-100,"Command error; {cmd[:40]}"')
+                        r = None
+                if r is not None:
+                    out.append(r)
         return out
+
+    def _wait_for_bursts(self) -> None:
+        """``*OPC?`` answers once every triggered burst has ended; the parser (every connection) waits."""
+        while not self._closing.is_set():
+            with self._lock:
+                ends = [e for c in self.ch.values() if (e := c.burst_end()) is not None and e > self.clock()]
+            if not ends:
+                return
+            time.sleep(0.002)
 
     @staticmethod
     def _normalise(header: str) -> tuple[str, int]:
@@ -206,6 +268,23 @@ class GeneratorSimulator(ScpiServer):
                 return "1" if c.output else "0"
             c.output = arg.upper() in ("ON", "1")
             return None
+        if path == "OUTP:POL":
+            if query:
+                return "INV" if c.inverted else "NORM"
+            c.inverted = arg.upper().startswith("INV")
+            return None
+        head = path.split(":")[0]
+        if head in MODULATIONS and path.endswith(":STAT"):
+            if query:
+                return "1" if c.modulation[head] else "0"
+            c.modulation[head] = arg.upper() in ("ON", "1")
+            return None
+        if path == "SUM:AMPL":
+            c.sum_ampl = float(arg)
+            return None
+        if path in ("SUM:INT:FREQ", "AM:INT:FREQ"):
+            c.mod_freq = float(arg)
+            return None
         if path == "OUTP:LOAD":
             if query:
                 return f"{c.load:+.1E}" if c.load >= 1e37 else f"{c.load:+.6E}"
@@ -228,7 +307,11 @@ class GeneratorSimulator(ScpiServer):
         if path == "FUNC":
             if query:
                 return c.func
-            c.func = {"SINUSOID": "SIN", "SIN": "SIN", "DC": "DC", "ARB": "ARB"}.get(arg.upper(), arg.upper())
+            func = {"SINUSOID": "SIN", "SIN": "SIN", "DC": "DC", "ARB": "ARB"}.get(arg.upper(), arg.upper())
+            if func == "DC" and c.burst:
+                self.errors.append('-221,"Settings conflict; DC is not allowed in burst mode"')
+                return None
+            c.func = func
             c.changed_at = now
             return None
         if path == "FREQ":
@@ -251,6 +334,9 @@ class GeneratorSimulator(ScpiServer):
             if query:
                 return f"{(hi if path.endswith('HIGH') else lo):+.6E}"
             hi, lo = (float(arg), lo) if path.endswith("HIGH") else (hi, float(arg))
+            if hi < lo:  # the instrument moves the other level 1 mV past the new one, and says so
+                hi, lo = (hi, hi - 1e-3) if path.endswith("HIGH") else (lo + 1e-3, lo)
+                self.errors.append('-221,"Settings conflict; high level below low level"')
             self._set_levels(c, hi - lo, (hi + lo) / 2)
             return None
         if path == "VOLT:UNIT":

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
-from drivers.errors import DeviceError, GarbledReply, InstrumentError, SafetyError
+from drivers.errors import DeviceError, GarbledReply, InstrumentError, InstrumentTimeout, SafetyError
 from drivers.function_generator import DIALECTS, FunctionGenerator, detect_dialect
 from drivers.sim.faults import Faults
 from drivers.sim.generator_sim import GeneratorSimulator
@@ -17,7 +19,8 @@ IDN = "Agilent Technologies,33522B,MY123,4.00"
 
 def scripted(load="+9.9E+37", errors=('+0,"No error"',)):
     errs = list(errors)
-    return ScriptedResource({"*IDN?": IDN, "OUTP1:LOAD?": load, "*OPC?": "1",
+    return ScriptedResource({"*IDN?": IDN, "OUTP1:LOAD?": load, "OUTP1:POL?": "NORM", "SOUR1:SUM:STAT?": "0",
+                             "SOUR1:AM:STAT?": "0", "SOUR1:FM:STAT?": "0", "SOUR1:PM:STAT?": "0",
                              "SYST:ERR?": lambda: errs.pop(0) if len(errs) > 1 else errs[0]})
 
 
@@ -26,9 +29,10 @@ def test_prepare_sequence_is_load_before_limits_before_levels():
     g = FunctionGenerator(res)
     g.prepare(0.0, 6.0)
     w = res.written
-    assert w.index("OUTP1 OFF") < w.index("SOUR1:VOLT:LIM:STAT OFF") < w.index("OUTP1:LOAD INF") \
-        < w.index("OUTP1:LOAD?") < w.index("SOUR1:VOLT:LIM:HIGH 6") < w.index("SOUR1:VOLT:LIM:STAT ON")
-    assert "SYST:ERR?" in w
+    assert w.index("OUTP1 OFF") < w.index("*RST") < w.index("OUTP1:POL?") < w.index("SOUR1:VOLT:LIM:STAT OFF") \
+        < w.index("OUTP1:LOAD INF") < w.index("OUTP1:LOAD?") < w.index("SOUR1:FUNC DC") \
+        < w.index("SOUR1:VOLT:OFFS 0") < w.index("SOUR1:VOLT:LIM:HIGH 6") < w.index("SOUR1:VOLT:LIM:STAT ON")
+    assert "SYST:ERR?" in w and "*OPC?" not in w
 
 
 def test_load_left_at_50_ohm_refuses_to_arm_and_sends_no_level():
@@ -70,10 +74,13 @@ def test_garbled_number_and_unknown_model():
         FunctionGenerator(ScriptedResource({"*IDN?": "ACME,FG9000,1,1"}))
     assert detect_dialect("Agilent Technologies,33220A,x,y") is DIALECTS["33210"]
     assert detect_dialect("Rigol Technologies,DG1022Z,x,y") is DIALECTS["DG1000Z"]
+    for other in ("HEWLETT-PACKARD,33120A,0,7.0", "RIGOL TECHNOLOGIES,DG1022,DG1D1,00.03"):  # other command sets
+        with pytest.raises(InstrumentError, match="no known SCPI dialect"):
+            detect_dialect(other)
 
 
 def test_33210_dialect_has_no_channel_suffix_and_no_limits():
-    res = ScriptedResource({"*IDN?": "Agilent Technologies,33210A,x,1", "OUTP:LOAD?": "9.9E+37", "*OPC?": "1",
+    res = ScriptedResource({"*IDN?": "Agilent Technologies,33210A,x,1", "OUTP:LOAD?": "9.9E+37", "OUTP:POL?": "NORM",
                             "SYST:ERR?": '+0,"No error"'})
     g = FunctionGenerator(res)
     g.prepare(0, 5)
@@ -96,7 +103,7 @@ def test_simulator_doubles_at_50_ohm_and_prepare_fixes_it(sim_gen):
     sim, g = sim_gen
     # what a naive script does: a level at the 50 Ω default, into the Trek's high-impedance input
     g.write("SOUR1:APPL:DC DEF,DEF,3")  # APPLy also switches the output on
-    g.sync()
+    g.check_errors("APPLy")
     assert sim.output_voltage(0.0) == pytest.approx(6.0)  # 6 kV at the amplifier instead of 3 kV
     g.safe_state()
     g.prepare(0.0, 6.0)
@@ -194,8 +201,99 @@ def test_injected_visa_error_is_reported():
         g = FunctionGenerator(open_resource(sim.address))
         g.prepare(0.0, 6.0)
         t["now"] = 2.0
-        g.set_dc(1.0)
         with pytest.raises(DeviceError, match="Queue overflow"):
-            g.check_errors("step")
+            g.set_dc(1.0)
+    finally:
+        sim.close()
+
+
+# ---------- what the manuals say the instrument does ----------
+
+def test_trigger_never_waits_for_the_burst_and_the_safe_state_is_not_held_behind_it():
+    """*OPC? answers at the burst's end and holds every later command (the simulator, from the 33120A
+    guide and PyMeasure): a trigger synchronised by it would time out on any burst longer than the
+    VISA timeout, with the safe state's OUTP OFF queued behind it until the burst ends."""
+    sim = GeneratorSimulator()  # the real clock
+    try:
+        g = FunctionGenerator(open_resource(sim.address))
+        g.prepare(0.0, 6.0)
+        g.upload_arb("LONG", np.concatenate([[0.0], np.full(398, 1.0), [0.0]]), 100.0)  # 4 s at 1 V
+        g.output(True)
+        t = time.monotonic()
+        g.trigger()
+        assert time.monotonic() - t < 1.0
+        time.sleep(0.05)
+        assert sim.output_voltage(sim.clock()) == pytest.approx(1.0)
+        assert g.safe_state() == []
+        assert sim.output_voltage(sim.clock()) == 0.0 and time.monotonic() - t < 1.5
+        assert not any(c.startswith("*OPC") for c in sim.log)
+    finally:
+        sim.close()
+
+
+def test_the_simulator_holds_commands_behind_opc_until_the_burst_ends():
+    sim = GeneratorSimulator()
+    try:
+        g = FunctionGenerator(open_resource(sim.address))
+        g.prepare(0.0, 6.0)
+        g.upload_arb("LONG", np.concatenate([[0.0], np.full(78, 1.0), [0.0]]), 100.0)  # 0.8 s
+        g.output(True)
+        g.trigger()
+        t = time.monotonic()
+        assert g.query("*OPC?") == "1" and time.monotonic() - t > 0.6
+    finally:
+        sim.close()
+
+
+def test_a_previous_users_inverted_polarity_or_sum_is_reset_before_any_level(sim_gen):
+    sim, g = sim_gen
+    for leftover in ("OUTP1:POL INV", "SOUR1:SUM:STAT ON", "SOUR1:AM:STAT ON"):
+        g.write(leftover)
+        g.prepare(0.0, 6.0)
+        g.upload_arb("UP", np.concatenate([[0.0], np.full(30, 3.0), [0.0]]), 10.0)
+        g.output(True)
+        assert sim.output_voltage(0.0) == pytest.approx(0.0)  # armed: at rest, not inverted to 3 V
+        c = sim.ch[1]
+        assert not c.inverted and not any(c.modulation.values())
+
+
+def test_a_reset_that_does_not_take_refuses_to_arm(sim_gen, monkeypatch):
+    sim, g = sim_gen
+    real = sim._execute
+    monkeypatch.setattr(sim, "_execute", lambda cmd: None if cmd == "*RST" else real(cmd))
+    g.write("OUTP1:POL INV")
+    with pytest.raises(SafetyError, match="POL"):
+        g.prepare(0.0, 6.0)
+    with pytest.raises(SafetyError):
+        g.output(True)
+
+
+def test_dc_in_burst_and_high_below_low_are_refused_by_the_simulator(sim_gen):
+    sim, g = sim_gen
+    g.write("SOUR1:BURS:STAT ON")
+    g.write("SOUR1:FUNC DC")
+    with pytest.raises(DeviceError, match="burst"):
+        g.check_errors("dc in burst")
+    g.write("SOUR1:BURS:STAT OFF")
+    g.write("SOUR1:FUNC SIN")
+    g.write("SOUR1:VOLT:LOW 1")
+    g.write("SOUR1:VOLT:HIGH 0.5")
+    with pytest.raises(DeviceError, match="below"):
+        g.check_errors("high below low")
+    assert g.query_float("SOUR1:VOLT:LOW?") == pytest.approx(0.499)
+
+
+def test_a_late_reply_after_a_timeout_does_not_answer_the_next_query():
+    sim = GeneratorSimulator()
+    try:
+        g = FunctionGenerator(open_resource(sim.address, timeout_ms=300))
+        g.prepare(0.0, 6.0)
+        g.upload_arb("LONG", np.concatenate([[0.0], np.full(48, 1.0), [0.0]]), 100.0)  # 0.5 s
+        g.output(True)
+        g.trigger()
+        with pytest.raises(InstrumentTimeout):
+            g.query("*OPC?")  # answers at the burst's end, after the timeout
+        time.sleep(0.4)
+        assert g.query("*IDN?") == sim.idn  # not the stale "1"
     finally:
         sim.close()

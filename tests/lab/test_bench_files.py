@@ -31,6 +31,10 @@ BASE = (BENCHES / "simulated.toml").read_text()
     ('kind = "simulated"\n\n[actuator]', 'kind = "nidaqmx"\n\n[actuator]', "monitors.device: missing"),
     ("shear_modulus = 15e3\n", "shear_modulus = 15e3\nprestretch_long = 0.9\n", "actuator.prestretch_long"),
     ("[sim.faults]", "[sim.faults]\nbreakdown_at = 1.0", "sim.faults.breakdown_at: unknown fault"),
+    ('kind = "simulated"\n\n[actuator]', 'kind = "scpi"\naddress = "TCPIP::1.2.3.4::5025::SOCKET"\n'
+     'voltage_channel = "ai0"\n\n[actuator]', "monitors.voltage_channel"),
+    ('kind = "simulated"\n\n[actuator]', 'kind = "scpi"\naddress = "TCPIP::1.2.3.4::5025::SOCKET"\n'
+     'current_channel = "101"\n\n[actuator]', "monitors.current_channel: 101 is also the voltage channel"),
 ])
 def test_each_mistake_is_an_error_naming_the_file_and_key(old, new, words):
     assert old in BASE, old

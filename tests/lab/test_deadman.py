@@ -218,7 +218,10 @@ def _raised_sine_ends_at_0_V(rig, tmp_path):
     t_on = rig.wait_output(lambda v: v > 2500.0)
     wd = run.watchdog_pid()
     time.sleep(0.5)
-    os.kill(wd, signal.SIGSTOP)  # nobody may act: the waveform alone must end at 0 V
+    try:
+        os.kill(wd, signal.SIGSTOP)  # nobody may act: the waveform alone must end at 0 V
+    except ProcessLookupError:
+        raise AssertionError(f"the watchdog was gone mid-drive; the run said: {run.wait()}") from None
     run.kill()
     os.kill(wd, signal.SIGKILL)
     assert rig.output_now() > 2500.0  # still driving: the run is dead mid-drive

@@ -1,0 +1,44 @@
+"""A generator that cannot play the plan is refused once it has said what it is, before arming."""
+
+from __future__ import annotations
+
+import pytest
+
+from drivers.errors import SafetyError
+from drivers.sim.generator_sim import GeneratorSimulator
+from drivers.sim.keyence_sim import KeyenceSimulator
+from lab import api
+
+
+@pytest.fixture
+def rig_33220a(tmp_path):
+    gen = GeneratorSimulator(idn="Agilent Technologies,33220A,SIMX,2.0")
+    laser = KeyenceSimulator(lambda: (1e-3, 1e-3))
+    bench = tmp_path / "bench.toml"
+    bench.write_text(f"""
+[bench]
+name = "a 33220A seen as hardware"
+kind = "hardware"
+[amplifier]
+limit_voltage = 6500.0
+[source]
+address = "{gen.address}"
+[laser]
+port = "{laser.port}"
+baud = 115200
+[actuator]
+preset = "table1"
+shear_modulus = 15e3
+spring_rate = 200.0
+""")
+    yield gen, bench, tmp_path / "out"
+    laser.close()
+    gen.close()
+
+
+def test_a_continuous_ramp_on_a_33220a_is_refused_before_anything_is_energised(rig_33220a):
+    gen, bench, out = rig_33220a
+    with pytest.raises(SafetyError, match="continuous ramp.*33210A/33220A"):
+        api.run("bending_ramp_continuous", bench, out, arm=True, unmonitored=True)
+    assert not gen.ch[1].output and not any(c.startswith(("OUTP ON", "OUTP1 ON")) for c in gen.log)
+    assert not out.exists() or not list(out.glob("*.h5"))
