@@ -190,7 +190,7 @@ class RigLock:
             return
         path = self.path(key)
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-        if os.name == "posix":
+        if hasattr(os, "fchmod"):  # POSIX (Windows has no modes to widen)
             try:
                 os.fchmod(fd, 0o666)  # another user's run must be able to open it to find it held
             except OSError:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -48,12 +49,34 @@ def test_the_simulated_bench_runs_over_socket_without_a_pty(tmp_path):
     assert s.status == "completed" and s.invalid_readings == 0
 
 
+# what Python 3.11 on Windows lacks that the armed hardware path could reach. Left untested here:
+# the msvcrt branch of lab.locks (fcntl stays: pyserial uses it on POSIX, and the lock needs one of
+# the two), and the watchdog process, which runs as python -I and so never reads PYTHONPATH
+WINDOWS = ("pty,tty,termios@ours,os.pwrite,os.pread,os.fchmod,os.getuid,os.killpg,os.setsid,"
+           "signal.SIGHUP,signal.SIGQUIT,signal.SIGUSR1,signal.SIGUSR2,signal.SIGALRM,signal.SIGTSTP,"
+           "signal.SIGKILL,signal.SIGSTOP")
+
+
+def test_the_blocker_takes_attributes_and_our_imports_away(tmp_path):
+    p = _lab("run", "--help", block="fcntl@ours,os.pwrite")
+    assert p.returncode == 0, p.stderr
+    code = "import os, fcntl, serial; print(hasattr(os, 'pwrite'))\nimport lab.locks"
+    env = {**os.environ, "PYTHONPATH": str(BLOCKER), "LAB_BLOCK": "fcntl@ours,os.pwrite"}
+    q = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       cwd=Path(__file__).resolve().parents[2])
+    assert q.stdout.strip() == "False" and q.returncode == 0, q.stderr  # lab.locks imports fcntl lazily
+    lock = f"from lab.locks import RigLock\nRigLock([], lock_dir={str(tmp_path)!r}).add('host:10.0.0.1')"
+    r = subprocess.run([sys.executable, "-c", lock],
+                       capture_output=True, text=True, env=env, cwd=Path(__file__).resolve().parents[2])
+    assert "blocked for lab.locks" in r.stderr
+
+
 @pytest.mark.skipif(os.name != "posix", reason="the served rig's signals are POSIX")
-def test_the_hardware_path_runs_without_a_pty(tmp_path):
+def test_the_hardware_path_runs_armed_without_what_windows_lacks(tmp_path):
     rig = ServedRig(tmp_path, laser="socket")
     try:
         p = _lab("run", str(protocol(tmp_path, HOLD.replace("hold = 120.0", "hold = 2.0"))), "--bench", str(rig.bench),
-                 "--arm", "--out", str(tmp_path / "runs"), "--quiet", block="pty,tty")
+                 "--arm", "--out", str(tmp_path / "runs"), "--quiet", block=WINDOWS)
         assert p.returncode == 0, p.stderr
         assert summarise(next((tmp_path / "runs").glob("*.h5"))).status == "completed"
         assert abs(rig.output_now()) <= 1.0
