@@ -54,6 +54,9 @@ class DaqSource:
                               f"range [{lo}, {hi}] V")
         self.v_low = self.v_high = None
         self.backend.level(0.0)
+        start = getattr(self.backend, "start_watchdog", None)
+        if start is not None:  # armed now, not at open: the timer runs from the first heartbeat on
+            start()
         self.v_low, self.v_high = float(v_low), float(v_high)
 
     def _check(self, volts: np.ndarray) -> None:
@@ -108,43 +111,66 @@ class NidaqmxAo:
     NI documents AO expiration states for CompactDAQ chassis (e.g. cDAQ-9185/9189 user manual:
     AO, DO and CO channels, timeout up to ~107 s, optionally on network loss); on devices whose
     watchdog covers digital outputs only (NI's X Series documentation names DO expiration states)
-    arming fails, and the run refuses to start rather than run without it. After an expiration the
-    chassis must be reset (NI MAX or ``Device.reset_device()``) before it is used again.
+    arming fails, and the run refuses to start rather than run without it. After an expiration
+    writes fail (-200678) until ``clear_expiration()``.
+
+    On a CompactDAQ the watchdog task belongs to the *chassis* (``chassis``, e.g. ``cDAQ1``) while
+    the line is the *module's* (``device``, e.g. ``cDAQ1Mod1``), as NI's own watchdog test makes
+    it; without ``chassis`` both are ``device`` (a one-piece device). The task is made at open,
+    before any other task on the device, and started (with a reset) only at :meth:`start_watchdog`,
+    from the arming step: the timer never runs while the run file and its watchdog process start.
     """
 
-    PET_PERIOD = 0.05  # s: at most this often
+    PET_PERIOD = 0.05  # s: at most this often (and at most a tenth of the timeout)
 
     def __init__(self, device: str, channel: str, ao_range: tuple[float, float],
-                 hardware_watchdog: float | None = None):
+                 hardware_watchdog: float | None = None, chassis: str | None = None):
         self._nd = import_nidaqmx(device)
         self.device, self.line = device, f"{device}/{channel}"
+        self.chassis = chassis or device
         self.ao_range = ao_range
         self._static = None
         self._timed = None
         self._wd = None
+        self._wd_started = False
         self._last_pet = 0.0
+        self._pet_period = self.PET_PERIOD
         if hardware_watchdog is not None:  # before any other task: a chassis allows nothing else meanwhile
-            self._call("arming the hardware watchdog", lambda: self._arm_watchdog(float(hardware_watchdog)))
+            self._pet_period = min(self.PET_PERIOD, float(hardware_watchdog) / 10)
+            self._call("arming the hardware watchdog", lambda: self._make_watchdog(float(hardware_watchdog)))
 
-    def _arm_watchdog(self, timeout: float) -> None:
+    def _make_watchdog(self, timeout: float) -> None:
         from nidaqmx.constants import WatchdogAOExpirState
         from nidaqmx.system.watchdog import AOExpirationState
 
-        wd = self._nd.system.WatchdogTask(self.device, timeout=timeout)
+        wd = self._nd.system.WatchdogTask(self.chassis, timeout=timeout)
         try:
             wd.cfg_watchdog_ao_expir_states([AOExpirationState(self.line, 0.0, WatchdogAOExpirState.VOLTAGE)])
-            wd.start()
         except BaseException:
             wd.close()
             raise
         self._wd = wd
 
+    def start_watchdog(self) -> None:
+        """Start the hardware watchdog's timer and reset it at once (no-op without one, or if started)."""
+        if self._wd is None or self._wd_started:
+            return
+
+        def go():
+            self._wd.start()
+            self._wd.reset_timer()
+        self._call("starting the hardware watchdog", go)
+        self._wd_started = True
+        import time
+
+        self._last_pet = time.monotonic()
+
     def pet(self) -> None:
-        """Reset the hardware watchdog's timer (no-op without one)."""
+        """Reset the hardware watchdog's timer (no-op without one, or before it is started)."""
         import time
 
         now = time.monotonic()
-        if self._wd is not None and now - self._last_pet >= self.PET_PERIOD:
+        if self._wd_started and now - self._last_pet >= self._pet_period:
             self._last_pet = now
             self._call("resetting the hardware watchdog", self._wd.reset_timer)
 

@@ -71,13 +71,18 @@ class GeneratorSource(Table):
     def lock_keys(self) -> list[str]:
         return [self.address] if self.address else []
 
+# s: the longest between two resets of a hardware watchdog by a healthy run: a clocked block (at most
+# 0.1 s), an engine tick (0.05 s) and the reset's own rate limit (0.05 s)
+HEARTBEAT_GAP = 0.2
+
 
 class DaqSource(Table):
     kind: Literal["daq"]
     device: Name | None = None  # NI-DAQmx device (needed on hardware)
     channel: Annotated[str, Field(pattern=r"^ao\d+$")] = "ao0"
     range: VoltRange = [-10.0, 10.0]
-    hardware_watchdog: Annotated[float, Field(ge=0.05, le=100.0)] | None = None  # s
+    hardware_watchdog: Annotated[float, Field(ge=2.5 * HEARTBEAT_GAP, le=100.0)] | None = None  # s
+    chassis: Name | None = None  # a CompactDAQ's chassis (the watchdog's device); `device` is the AO module
     arb_max_points: ClassVar[int | None] = None  # a DAQ streams: no waveform memory to fill
 
     def problems(self, amp: "Amplifier", hardware: bool) -> list[str]:
@@ -92,6 +97,8 @@ class DaqSource(Table):
                        "(amplifier.limit_voltage / gain)")
         if hardware and self.device is None:
             out.append("source.device: the NI-DAQmx device name (e.g. \"Dev1\") is needed on a hardware bench")
+        if self.chassis is not None and self.hardware_watchdog is None:
+            out.append("source.chassis: names the watchdog's device; without source.hardware_watchdog it is unused")
         return out
 
     def lock_keys(self) -> list[str]:

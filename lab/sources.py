@@ -285,7 +285,8 @@ class DaqLineSource(Source):
 
             backend = SimulatedAo(sim)
         else:
-            backend = NidaqmxAo(src["device"], src["channel"], rng, hardware_watchdog=src.get("hardware_watchdog"))
+            backend = NidaqmxAo(src["device"], src["channel"], rng, hardware_watchdog=src.get("hardware_watchdog"),
+                                chassis=src.get("chassis"))
         return cls(DaqSource(backend, rng), src.get("device"), src["channel"])
 
     def prepare(self, v_low: float, v_high: float) -> None:

@@ -202,7 +202,7 @@ def test_daq_bench_file_errors():
     base = DAQ_BENCH.read_text()
     cfg = bench_from_toml(base)
     assert cfg.source == {"kind": "daq", "device": None, "channel": "ao0", "range": [-10.0, 10.0],
-                          "hardware_watchdog": None}
+                          "hardware_watchdog": None, "chassis": None}
     for change, words in ((('channel = "ao0"', "channel = 1"), "analog output line"),
                           (("range = [-10.0, 10.0]", "range = [0.0, 5.0]"), "does not hold the source range"),
                           (("range = [-10.0, 10.0]", "range = [1.0, -1.0]"), "low < high"),

@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from drivers.errors import SafetyError
+from drivers.errors import InstrumentLost, SafetyError
 from lab.config import BENCHES, bench_from_toml, load_bench
 from lab.engine import run
 from lab.locks import RigBusy, RigLock
@@ -213,6 +213,10 @@ def test_a_run_that_cannot_fit_on_the_disk_is_refused_before_arming(tmp_path, mo
 
 
 def test_the_daq_hardware_watchdog_is_armed_petted_and_expires_to_0_V(fake_nidaqmx, monkeypatch):
+    """The fake expires by elapsed time (as the chassis does): made at open, it must not run until the
+    arming step, however long the run file and the watchdog process take to start."""
+    import time
+
     import nidaqmx
 
     from drivers.daq_source import DaqSource, NidaqmxAo
@@ -222,15 +226,22 @@ def test_the_daq_hardware_watchdog_is_armed_petted_and_expires_to_0_V(fake_nidaq
                         raising=False)
     ao = NidaqmxAo("Dev1", "ao0", (-10.0, 10.0), hardware_watchdog=0.5)
     wd = fake_nidaqmx.watchdog
-    assert wd.started and wd.timeout == 0.5 and wd.states[0].physical_channel == "Dev1/ao0"
-    assert wd.states[0].expiration_state == 0.0
-    assert fake_nidaqmx.log[0][0] == "watchdog"  # armed before any other task on the device
+    assert wd.timeout == 0.5 and wd.states[0].physical_channel == "Dev1/ao0" and wd.states[0].expiration_state == 0.0
+    assert fake_nidaqmx.log[0][0] == "watchdog"  # made before any other task on the device
+    assert not wd.started
+    time.sleep(0.7)  # the run file, the watchdog process: longer than the timeout
     src = DaqSource(ao, (-10.0, 10.0))
-    src.prepare(0.0, 6.5)
+    src.prepare(0.0, 6.5)  # the arming step starts it, with a reset
+    assert wd.started and wd.resets == 1
     src.set_dc(4.0)
-    src.pet()
-    assert wd.resets == 1
-    wd.expire()  # the host stopped petting: the hardware takes the line to 0 V by itself
+    for _ in range(10):  # a healthy run's heartbeats
+        time.sleep(0.1)
+        src.pet()
+    src.set_dc(4.0)
+    assert fake_nidaqmx.level == 4.0 and not wd.expired
+    time.sleep(0.7)  # the host stops petting: the hardware takes the line to 0 V and locks it
+    with pytest.raises(InstrumentLost, match="-200678|watchdog timer expired"):
+        src.set_dc(4.0)
     assert fake_nidaqmx.level == 0.0
     ao.close()
     assert wd.closed
@@ -239,11 +250,30 @@ def test_the_daq_hardware_watchdog_is_armed_petted_and_expires_to_0_V(fake_nidaq
         NidaqmxAo("Dev1", "ao0", (-10.0, 10.0), hardware_watchdog=0.5)
 
 
+def test_on_a_compactdaq_the_watchdog_is_the_chassis_and_the_line_the_modules(fake_nidaqmx, monkeypatch):
+    import nidaqmx
+
+    from drivers.daq_source import NidaqmxAo
+    from tests.support.fakes.nidaqmx_tasks import FakeWatchdogTask
+
+    monkeypatch.setattr(nidaqmx.system, "WatchdogTask", lambda dev, timeout=10: FakeWatchdogTask(fake_nidaqmx, dev, timeout),
+                        raising=False)
+    fake_nidaqmx.chassis = "cDAQ1"
+    with pytest.raises(InstrumentLost, match="belong to the chassis"):
+        NidaqmxAo("cDAQ1Mod1", "ao0", (-10.0, 10.0), hardware_watchdog=0.5)
+    ao = NidaqmxAo("cDAQ1Mod1", "ao0", (-10.0, 10.0), hardware_watchdog=0.5, chassis="cDAQ1")
+    assert fake_nidaqmx.watchdog.states[0].physical_channel == "cDAQ1Mod1/ao0"
+    ao.close()
+
+
 def test_the_hardware_watchdog_key_is_checked():
-    text = (BENCHES / "simulated_daq.toml").read_text().replace('channel = "ao0"', 'channel = "ao0"\nhardware_watchdog = 0.2')
-    assert bench_from_toml(text).source["hardware_watchdog"] == 0.2
-    with pytest.raises(ValueError, match="hardware_watchdog"):
-        bench_from_toml(text.replace("hardware_watchdog = 0.2", "hardware_watchdog = 500.0"))
+    text = (BENCHES / "simulated_daq.toml").read_text().replace('channel = "ao0"', 'channel = "ao0"\nhardware_watchdog = 0.5')
+    assert bench_from_toml(text).source["hardware_watchdog"] == 0.5
+    for bad in ("500.0", "0.2"):  # 0.2 s: a healthy run's heartbeats may be that far apart
+        with pytest.raises(ValueError, match="hardware_watchdog"):
+            bench_from_toml(text.replace("hardware_watchdog = 0.5", f"hardware_watchdog = {bad}"))
+    with pytest.raises(ValueError, match="source.chassis"):
+        bench_from_toml(text.replace("hardware_watchdog = 0.5", 'chassis = "cDAQ1"'))
 
 
 def test_a_watchdog_that_cannot_reach_the_generator_refuses_the_arming(tmp_path):

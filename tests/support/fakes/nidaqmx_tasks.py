@@ -11,6 +11,7 @@ simulator.
 
 from __future__ import annotations
 
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -64,6 +65,9 @@ class FakeTask:
 
     def write(self, data, auto_start=False):
         self._check()
+        wd = getattr(self.dev, "watchdog", None)
+        if wd is not None and not wd.closed:
+            wd.check()
         self.dev.log.append(("write", np.size(data), auto_start))
         if self.mode is None:  # on-demand: the output follows at once
             self.dev.level = float(np.ravel(data)[-1])
@@ -98,14 +102,21 @@ class FakeTask:
 
 
 class FakeWatchdogTask:
-    """nidaqmx.system.WatchdogTask as documented: expiration states set, started, reset by
-    reset_timer(); ``expire()`` models the timer running out (the AO line goes to its state)."""
+    """nidaqmx.system.WatchdogTask as NI's source and tests show it: made on the chassis (NI's
+    test_watchdog.py uses the cDAQ-9189, with expiration states on the NI 9263 module's lines),
+    started, reset by reset_timer(). It expires by elapsed time: ``timeout`` s after the start or
+    the last reset, the AO lines go to their states and every write to them fails with -200678
+    (WRITE_FAILED_BECAUSE_WATCHDOG_EXPIRED) until clear_expiration(). ``expire()`` forces it."""
 
     def __init__(self, dev: FakeDevice, device_name: str, timeout: float = 10):
+        chassis = getattr(dev, "chassis", None)
+        if chassis is not None and device_name != chassis:  # a module has no watchdog timer of its own
+            raise DaqError(f"{device_name}: watchdog timer tasks belong to the chassis {chassis} (fake)", -200220)
         self.dev, self.timeout = dev, timeout
         self.states: list = []
         self.resets = 0
-        self.started = self.closed = False
+        self.started = self.closed = self.expired = False
+        self._since = 0.0
         dev.log.append(("watchdog", device_name, timeout))
         dev.watchdog = self
 
@@ -116,13 +127,28 @@ class FakeWatchdogTask:
 
     def start(self):
         self.started = True
+        self._since = time.monotonic()
 
     def reset_timer(self):
+        self.check()
         self.resets += 1
+        self._since = time.monotonic()
+
+    def check(self):
+        """Expire if the timer has run out; a line locked by an expiry refuses writes."""
+        if self.started and not self.expired and time.monotonic() - self._since > self.timeout:
+            self.expire()
+        if self.expired:
+            raise DaqError("Write failed because the watchdog timer expired (fake)", -200678)
 
     def expire(self):
+        self.expired = True
         for s in self.states:
             self.dev.level = float(s.expiration_state)
+
+    def clear_expiration(self):
+        self.expired = False
+        self._since = time.monotonic()
 
     def close(self):
         self.closed = True
