@@ -4,10 +4,15 @@
    one bulk h5py write of the same samples: the recorder must never limit the DAQ (target >= 50 %).
 2. The clocked engine (lab.acquisition.run_clocked: conversion, interlocks on every sample, the
    recorder) on an instant DAQ: its ceiling in samples per second.
-3. The simulated DAQ bench on the real clock (physics at every sample clock edge, then the engine)
-   at each rate asked for: samples the device acquired against samples in the file, the lag of the
-   reads behind the device's clock, and whether the device's buffer overflowed.
-4. Hold duration error, planned against recorded, on the DAQ clock (virtual clock: exact by design).
+3. The simulated DAQ bench on the virtual clock at 10 kS/s x 3 channels: device seconds simulated
+   per wall second, for the whole run and for the simulator alone (its reads) beside the engine's
+   share: the headroom the rehearsal has on one core.
+4. The simulated DAQ bench on the real clock (the physics, then the engine) at each rate asked
+   for: samples the device acquired against samples in the file, the lag of the reads behind the
+   device's clock, and whether the device's buffer overflowed.
+5. Hold duration error, planned against recorded, on the DAQ clock (virtual clock: exact by design).
+
+Writes its section of docs/benchmarks.md.
 
     python bench/daq_acquisition.py [--rates 1000,10000] [--seconds 20] [--samples 2000000]
 """
@@ -34,6 +39,7 @@ from lab.recorder import Recorder  # noqa: E402
 from lab.rig import Rig  # noqa: E402
 from lab.schema import SAMPLES  # noqa: E402
 from recorder_rate import bulk_rate  # noqa: E402  (bench/, on the path as the script's folder)
+from report import write_section  # noqa: E402
 from protocols.load import protocol_from_toml  # noqa: E402
 
 HOLD = """
@@ -111,6 +117,36 @@ def engine_ceiling(d: Path, seconds: float, rate: float) -> float:
     return res.samples / (time.perf_counter() - t)
 
 
+def headroom(d: Path, rate: float, seconds: float) -> dict:
+    """The simulated DAQ bench on the virtual clock: wall time of the run and of the simulator's reads."""
+    cfg = load_bench(BENCHES / "simulated_daq.toml")
+    cfg = dataclasses.replace(cfg, acquisition={**cfg.acquisition, "rate": rate})
+    proto = protocol_from_toml(HOLD.format(hold=seconds))
+    plan, _ = validate(proto, cfg.limits)
+    rig = Rig(cfg)
+    daq = rig.acquisition.backend
+    spent = [0.0]
+    real_read = daq.read_ai
+
+    def timed(n, timeout):
+        t = time.perf_counter()
+        try:
+            return real_read(n, timeout)
+        finally:
+            spent[0] += time.perf_counter() - t
+    daq.read_ai = timed
+    rec = Recorder(d / f"headroom_{rate:g}.h5", {}, "virtual")
+    t = time.perf_counter()
+    try:
+        res = run(proto, plan, rig, rec, armed=True)
+    finally:
+        rig.close()
+    wall = time.perf_counter() - t
+    device = cfg.samples(plan) / rate
+    return dict(status=res.status, device=device, whole=device / wall, sim=device / spent[0],
+                engine=device / (wall - spent[0]))
+
+
 def sustained(d: Path, rate: float, seconds: float) -> dict:
     """The simulated DAQ bench on the real clock at ``rate``."""
     cfg = load_bench(BENCHES / "simulated_daq.toml")
@@ -149,23 +185,33 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0, help="hold length of each real-clock run")
     ap.add_argument("--samples", type=int, default=2_000_000)
     args = ap.parse_args()
+    lines = []
+
+    def say(line: str) -> None:
+        print(line)
+        lines.append(f"- {line}")
     print(f"machine: {platform.node()} {platform.machine()} {platform.processor() or ''} python "
           f"{platform.python_version()}, h5py {h5py.__version__}")
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         bulk, blocks = bulk_rate(d, args.samples), block_rate(d, args.samples)
-        print(f"recorder, blocks of 10k: {blocks / 1e6:.2f} M samples/s; one bulk h5py write: {bulk / 1e6:.2f} M/s "
-              f"({blocks / bulk:.0%} of bulk); 3 channels at 10 kS/s need 0.01 M/s")
-        print(f"clocked engine ceiling (instant DAQ, interlocks on every sample, recorder): "
-              f"{engine_ceiling(d, 20.0, 10_000.0) / 1e3:.0f} k samples/s")
+        say(f"recorder, blocks of 10k: {blocks / 1e6:.2f} M samples/s; one bulk h5py write: {bulk / 1e6:.2f} M/s "
+            f"({blocks / bulk:.0%} of bulk); 3 channels at 10 kS/s need 0.01 M/s")
+        say(f"clocked engine ceiling (instant DAQ, interlocks on every sample, recorder): "
+            f"{engine_ceiling(d, 20.0, 10_000.0) / 1e3:.0f} k samples/s")
+        h = headroom(d, 10_000.0, args.seconds)
+        say(f"simulated DAQ bench, virtual clock, 10 kS/s x 3 channels, {h['device']:.1f} s of device time "
+            f"({h['status']}): the whole run at {h['whole']:.1f}x real time on one core; the simulator alone "
+            f"{h['sim']:.1f}x, the engine alone {h['engine']:.1f}x")
         for rate in (float(r) for r in args.rates.split(",")):
             r = sustained(d, rate, args.seconds)
             keeps_up = r["lag_growth"] < 0.01 and r["lag_max"] < 1.0
-            print(f"real clock {r['rate']:g} S/s x 3 channels, {args.seconds:g} s hold: {r['status']} "
-                  f"({r['reason']}); wall {r['wall']:.1f} s; {r['in_file']} of {r['planned']} planned samples in the "
-                  f"file; reads trail the device by at most {r['lag_max'] * 1e3:.1f} ms, growing "
-                  f"{r['lag_growth'] * 1e3:.1f} ms/s ({'keeps up' if keeps_up else 'falls behind: the 10 s buffer would overflow'}); "
-                  f"hold error {r['hold_error'] * 1e3:+.3f} ms")
+            say(f"real clock {r['rate']:g} S/s x 3 channels, {args.seconds:g} s hold: {r['status']} "
+                f"({r['reason']}); wall {r['wall']:.1f} s; {r['in_file']} of {r['planned']} planned samples in the "
+                f"file; reads trail the device by at most {r['lag_max'] * 1e3:.1f} ms, growing "
+                f"{r['lag_growth'] * 1e3:.1f} ms/s ({'keeps up' if keeps_up else 'falls behind: the 10 s buffer would overflow'}); "
+                f"hold error {r['hold_error'] * 1e3:+.3f} ms")
+    write_section("daq_acquisition", "Hardware-clocked acquisition", "python bench/daq_acquisition.py", lines)
 
 
 if __name__ == "__main__":

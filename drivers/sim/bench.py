@@ -113,6 +113,7 @@ class SimulatedBench:
         self.laser_distance = self.bending.length  # m from the clamp: the tip
         self._over_dc_for = 0.0
         self._daq_ao: tuple[float, float, np.ndarray] | None = None  # (t0, rate, volts)
+        self._daq_changes = np.empty(0, int)  # the AO waveform's indices where its value changes
         self._daq_sine: tuple[float, float, float, float] | None = None  # (t0, t_end, Hz, source Vpp)
         self.generator = GeneratorSimulator(clock=self.clock.now, faults=f)
         self.generator.before_change = self.advance
@@ -159,6 +160,7 @@ class SimulatedBench:
         with self._lock:
             self.advance()
             self._daq_ao = (t0, rate, np.asarray(volts, float))
+            self._daq_changes = np.flatnonzero(np.diff(self._daq_ao[2]) != 0) + 1
             self._daq_sine = _sine_of(t0, rate, self._daq_ao[2]) if self.crawler is not None else None
 
     def daq_level(self, volts: float) -> None:
@@ -166,6 +168,7 @@ class SimulatedBench:
         with self._lock:
             self.advance()
             self._daq_ao = (self.clock.now(), 1.0, np.array([float(volts)]))
+            self._daq_changes = np.empty(0, int)
             self._daq_sine = None
 
     def daq_stop(self) -> None:
@@ -187,14 +190,45 @@ class SimulatedBench:
                     break
                 end = t if edge is None else min(t, edge)
                 static = self._source_static()
-                until = self.generator.constant_until(self.t) if static and self._daq_ao is None else math.inf
+                until = (self.generator.constant_until(self.t) if self._daq_ao is None else
+                         self._daq_constant_until(self.t)) if static else math.inf
+                if static and edge is not None and self._held_edges(min(t, until)):
+                    continue
                 dt = (min(end, until) - self.t) if static else min(self.MAX_STEP, end - self.t)
                 self._step(dt)
 
+    def _held_edges(self, stop: float) -> bool:
+        """A held, settled output up to ``stop``: every DAQ clock edge in it taken at once, the film's
+        lag in closed form (the same exponential as :meth:`_step`). False where that does not hold
+        (a viscoelastic film, a fault still to come, fewer than two edges): step edge by edge."""
+        f = self.s.faults
+        if self.visco is not None or (f.overcurrent_at is not None and self.t < f.overcurrent_at):
+            return False
+        times = self.sampler.edges_until(stop)
+        if times.size < 2:
+            return False
+        self._step(times[0] - self.t)  # the exact step to the first edge: output, current, θ there
+        t0, theta0 = self.t, self.theta
+        if self.broken:
+            theta = np.full(times.size, theta0)
+        else:
+            th_eq = self.bending.equilibrium_angle(self.output)
+            theta = th_eq + (theta0 - th_eq) * np.exp(-(times - t0) / self.s.lag_time)
+        self.sampler.take_held(self, times, theta)
+        self.t, self.theta = float(times[-1]), float(theta[-1])
+        return True
+
+    def _daq_constant_until(self, t: float) -> float:
+        """The time up to which the DAQ's AO keeps its value at ``t`` (its waveform is a staircase of
+        samples on the clock, holding its last one)."""
+        t0, rate, wave = self._daq_ao
+        k = int((t - t0) * rate)
+        i = int(np.searchsorted(self._daq_changes, k, side="right"))
+        return t0 + int(self._daq_changes[i]) / rate if i < self._daq_changes.size else math.inf
+
     def _source_static(self) -> bool:
         if self._daq_ao is not None:
-            t0, rate, wave = self._daq_ao
-            moving = wave.size > 1 and (self.t - t0) * rate < wave.size
+            moving = self._daq_constant_until(self.t) <= self.t
         else:
             c = self.generator.ch[1]
             moving = c.output and (c.func == "SIN" or (c.func == "ARB" and self.generator.constant_until(self.t) <= self.t))

@@ -121,7 +121,9 @@ class SimulatedDaq:
             b.advance()
             self._t0 = b.clock.now()
             self._read = 0
-            self._taken: list[tuple[float, float, float]] = []  # (output V, A, displacement m or NaN)
+            self._taken: list[np.ndarray] = []  # blocks of rows: output V, A, crawler m, θ rad, spot m, fault 0/1
+            self._n_taken = 0
+            self._rows: list[tuple[float, ...]] = []  # single edges, packed into _taken in order
             self._mon: tuple[float, float] | None = None  # the monitors' filtered state (monitor_bandwidth)
             if self._wave is not None:
                 b.daq_play(self._t0, self.rate, self._wave)
@@ -129,12 +131,18 @@ class SimulatedDaq:
 
     # ---- the device's clock: the bench takes a sample at each edge as it integrates ----
     def next_edge(self) -> float | None:
-        return None if self._t0 is None else self._t0 + (self._read + len(self._taken)) / self.rate
+        return None if self._t0 is None else self._t0 + (self._read + self._n_taken) / self.rate
+
+    def edges_until(self, stop: float) -> np.ndarray:
+        """The times of the clock edges not yet taken, up to ``stop`` (inclusive)."""
+        k0 = self._read + self._n_taken
+        last = int(math.floor((stop - self._t0) * self.rate + 1e-9))
+        return self._t0 + np.arange(k0, max(k0, last + 1)) / self.rate
 
     def take(self, b) -> None:
+        """The state at the next clock edge (a row; :meth:`take_held` takes many at once)."""
         f, t = b.s.faults, self.next_edge()
-        d = b.displacement_now()
-        bad = d is None or f.active(f.laser_invalid, t) or f.active(f.laser_over_range, t)
+        bad = f.active(f.laser_invalid, t) or f.active(f.laser_over_range, t)
         v, i = b.output, b.current
         bw = getattr(b.s, "monitor_bandwidth", None)
         if bw:  # the monitors' own first-order bandwidth, sampled at the clock edge
@@ -142,7 +150,44 @@ class SimulatedDaq:
             self._mon = (v, i) if self._mon is None else (self._mon[0] + a * (v - self._mon[0]),
                                                           self._mon[1] + a * (i - self._mon[1]))
             v, i = self._mon
-        self._taken.append((v, i, math.nan if bad else d))
+        where = (b.position, math.nan, math.nan) if b.crawler is not None else (math.nan, b.theta, b.laser_distance)
+        self._rows.append((v, i, *where, 1.0 if bad else 0.0))
+        self._n_taken += 1
+
+    def _pack_rows(self) -> None:
+        if self._rows:
+            self._taken.append(np.array(self._rows).T)
+            self._rows = []
+
+    def take_held(self, b, times: np.ndarray, theta: np.ndarray) -> None:
+        """The state at the edges ``times``, over which output, current and spot are held and the angle
+        is ``theta``; the laser's geometry is solved per block (:meth:`_displacements`)."""
+        self._pack_rows()
+        f, n = b.s.faults, times.size
+        bad = np.array([f.active(f.laser_invalid, t) or f.active(f.laser_over_range, t) for t in times]) \
+            if f.laser_invalid or f.laser_over_range else np.zeros(n, bool)
+        v, i = np.full(n, b.output), np.full(n, b.current)
+        bw = getattr(b.s, "monitor_bandwidth", None)
+        if bw:  # the monitors' own first-order bandwidth, sampled at the clock edges
+            keep = math.exp(-2.0 * math.pi * bw / self.rate)
+            m0 = (b.output, b.current) if self._mon is None else self._mon
+            decay = keep ** np.arange(1, n + 1) if self._mon is not None else keep ** np.arange(n)
+            v, i = b.output + (m0[0] - b.output) * decay, b.current + (m0[1] - b.current) * decay
+            self._mon = (float(v[-1]), float(i[-1]))
+        if b.crawler is not None:
+            where = (np.full(n, b.position), np.full(n, math.nan), np.full(n, math.nan))
+        else:
+            where = (np.full(n, math.nan), np.asarray(theta, float), np.full(n, b.laser_distance))
+        self._taken.append(np.vstack([v, i, *where, bad.astype(float)]))
+        self._n_taken += n
+
+    def _displacements(self, b, position, theta, x, bad) -> np.ndarray:
+        """The true displacement at each edge (NaN: no target, or a fault), all edges in one call."""
+        d = position.copy()
+        bent = ~np.isnan(theta)
+        if bent.any():
+            d[bent] = b.bending.surface_heights(theta[bent], x[bent], b.s.laser_surface)
+        return np.where(bad > 0, np.nan, d)
 
     def read_ai(self, n: int, timeout: float) -> np.ndarray:
         """n samples per channel at the sample clock; blocks (the clock moves on) until acquired."""
@@ -161,11 +206,14 @@ class SimulatedDaq:
                                   "(NI-DAQmx -200279)")
         with b._lock:
             b.advance(max(t_end, b.t))
-            while len(self._taken) < n:  # the last edge at exactly the bench's time
+            while self._n_taken < n:  # the last edge at exactly the bench's time
                 self.take(b)
-            got = np.array(self._taken[:n]).T
-            del self._taken[:n]
-        vout, cur, disp = got
+            self._pack_rows()
+            taken = np.hstack(self._taken)
+            got, rest = taken[:, :n], taken[:, n:]
+            self._taken, self._n_taken = ([rest] if rest.shape[1] else []), rest.shape[1]
+        vout, cur, position, theta, x, bad = got
+        disp = self._displacements(b, position, theta, x, bad)
         spec, noise = b.s.amplifier, b.s.monitor_noise
         sig = {"voltage_monitor": vout / spec.voltage_monitor + (b.np_rng.normal(0.0, noise, n) if noise else 0.0),
                "current_monitor": cur / spec.current_monitor + (b.np_rng.normal(0.0, noise, n) if noise else 0.0)}

@@ -64,6 +64,13 @@ class BendingScene:
         d, part = beam_hit(theta, x, self.length, self.actuator.spring_outer_radius, surface)
         return None if int(part) == MISS else float(d)
 
+    def surface_heights(self, theta: np.ndarray, x: np.ndarray, surface: str) -> np.ndarray:
+        """:meth:`surface_height` for many (θ, x) at once, NaN where the beam misses: one call for a
+        DAQ block instead of one per clock edge."""
+        x = np.asarray(x, float)
+        d, part = beam_hit(theta, np.maximum(x, 0.0), self.length, self.actuator.spring_outer_radius, surface)
+        return np.where((part == MISS) | (x < 0), np.nan, d)
+
 
 CRAWLER_MODELS = ("friction-physics", "calibrated-table")
 """The crawler scene's stride ([sim.truth] crawler): from the physics tier, or the paper's table."""

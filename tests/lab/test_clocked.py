@@ -72,6 +72,27 @@ def test_holds_last_exactly_their_samples_on_the_daq_clock(tmp_path):
     assert res.samples == cfg.samples(plan) == t.size
 
 
+@SOURCES
+def test_held_stretches_taken_at_once_match_the_edge_by_edge_physics(src, tmp_path, monkeypatch):
+    """The simulated DAQ takes a held, settled output's clock edges in one go (the film's lag in closed
+    form): the samples are those of stepping edge by edge, to rounding."""
+    from drivers.sim.bench import SimulatedBench
+
+    text = shipped("bending_ramp_2_6kV").replace("dwell = 2.0", "dwell = 0.4").replace("stop_voltage = 6000.0",
+                                                                                       "stop_voltage = 3000.0")
+    (tmp_path / "fast").mkdir(), (tmp_path / "slow").mkdir()
+    _, fast = execute(tmp_path / "fast", text, cfg=clocked(src, laser_invalid=[(0.7, 0.015)]))
+    monkeypatch.setattr(SimulatedBench, "_held_edges", lambda self, stop: False)
+    _, slow = execute(tmp_path / "slow", text, cfg=clocked(src, laser_invalid=[(0.7, 0.015)]))
+    with h5py.File(fast, "r") as f, h5py.File(slow, "r") as g:
+        a, b = read_samples(f), read_samples(g)
+    assert a["time"].size == b["time"].size > 1000
+    for name in ("voltage_monitor", "current_monitor", "displacement"):
+        assert np.allclose(a[name], b[name], rtol=1e-9, atol=1e-12, equal_nan=True), name
+    assert np.array_equal(np.isnan(a["displacement"]), np.isnan(b["displacement"]))
+    assert np.isnan(a["displacement"]).sum() > 10  # the fault's edges read no target, both ways
+
+
 def test_the_file_says_it_was_acquired_on_the_daq_clock(tmp_path):
     out = tmp_path / "runs"
     r = subprocess.run([*lab_command(), "run", "gripper_holds", "--bench", str(DAQ_BENCH), "--out", str(out),
