@@ -101,12 +101,14 @@ class _Stretch:
 def _process(st: _Stretch, b: Block, t: np.ndarray, cmd: np.ndarray, seg_local: np.ndarray, since: np.ndarray,
              recorder, monitor, note, subscribers, every: int) -> None:
     """Record a block, then run the interlocks on each of its samples (the file holds the one that stopped it)."""
+    from .interlocks import MONITOR_LAG
     from .rig import Reading
 
     block = dict(time=t, time_planned=t, voltage_command=cmd, voltage_monitor=b.voltage, current_monitor=b.current,
                  displacement=b.displacement, laser_distance=st.dist[seg_local], laser_state=b.state,
                  segment=np.asarray(st.ids, dtype=np.int32)[seg_local])
     recorder.append_block(**block)
+    lag = max(1, round(MONITOR_LAG / (t[1] - t[0]))) if t.size > 1 else 1  # samples the monitor may trail by
     for k in range(t.size):
         s_loc = int(seg_local[k])
         if s_loc != st.current:
@@ -116,7 +118,7 @@ def _process(st: _Stretch, b: Block, t: np.ndarray, cmd: np.ndarray, seg_local: 
         state = STATES[int(b.state[k])]
         reading = Reading(LaserReading(state, float(b.displacement[k]) if state is ReadingState.VALID else None),
                           float(b.voltage[k]), float(b.current[k]))
-        monitor.check(st.segs[s_loc], float(cmd[k]), reading, float(since[k]))
+        monitor.check(st.segs[s_loc], float(cmd[k]), reading, float(since[k]), float(cmd[max(k - lag, 0)]))
     if subscribers:
         for k in range(0, t.size, every):
             sample = {name: v[k].item() for name, v in block.items()}

@@ -30,7 +30,7 @@ from protocols.plan import Segment
 
 from .acquisition import run_clocked
 from .guard import WatchdogLost
-from .interlocks import Interlock, InterlockMonitor
+from .interlocks import MONITOR_LAG, Interlock, InterlockMonitor
 from .operator import OperatorRefused
 from .recorder import Recorder, RecorderError, sidecar_path
 from .rig import Rig
@@ -179,7 +179,8 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                 vm, im = rig.read_monitors()
                 t = clock.now() - t0
                 try:
-                    monitor.check_monitors(seg, float(command(t)), vm, im, since(t, changed))
+                    monitor.check_monitors(seg, float(command(t)), vm, im, since(t, changed),
+                                           float(command(t - MONITOR_LAG)))
                 except Interlock:
                     if record is not None:
                         record()
@@ -278,7 +279,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
                     late_noted = True
                     note(f"sampling behind the plan by {clock.now() - due:.3g} s in segment {i}")
                 t, cmd, r = take(planned=t_seg + ts)
-                monitor.check(seg, cmd, r, since(t, started))
+                monitor.check(seg, cmd, r, since(t, started), float(command(t - MONITOR_LAG)))
                 if seg.kind != "level" and t >= next_check:
                     rig.check_source()
                     next_check = t + SOURCE_CHECK_PERIOD

@@ -17,6 +17,9 @@ from protocols.plan import Segment
 from .rig import Reading
 
 ENERGISED = 200.0  # V: below this command a collapse of the monitor means nothing
+# s the output and its monitor may trail a waveform's command: the amplifier slews into the film's
+# capacitance at its current limit, and the monitor has a bandwidth of its own
+MONITOR_LAG = 2e-3
 MIN_APART = 1e-4  # s: two readings closer than this are one observation
 
 
@@ -39,11 +42,15 @@ class InterlockMonitor:
     valid: int = 0
     readings: int = 0
     recent: deque = field(default_factory=deque)  # (time in segment, monitor) over the last cycle
+    confirmed: bool = False  # the voltage monitor has followed an energised command in this run
     collapse_seen: int = 0  # consecutive monitor readings with the output collapsed
     _collapse_at: float = -math.inf  # time in the segment of the last collapsed reading counted
 
-    def check(self, seg: Segment, command: float, r: Reading, since_change: float) -> None:
-        """One sample. ``since_change``: seconds since the level (or waveform) last changed."""
+    def check(self, seg: Segment, command: float, r: Reading, since_change: float,
+              earlier: float | None = None) -> None:
+        """One sample. ``since_change``: seconds since the level (or waveform) last changed;
+        ``earlier``: the command MONITOR_LAG before (a waveform's monitor may trail it: between the two
+        is followed)."""
         s = self.stop
         self.readings += 1
         if r.laser_link_error:
@@ -61,7 +68,7 @@ class InterlockMonitor:
             if self.invalid_streak >= s.laser_invalid_streak:
                 raise Interlock("laser_lost", f"laser lost: {self.invalid_streak} consecutive readings "
                                 f"{r.laser.state.value} at {command / 1e3:.4g} kV", expected=True)
-        self.check_monitors(seg, command, r.voltage_monitor, r.current_monitor, since_change)
+        self.check_monitors(seg, command, r.voltage_monitor, r.current_monitor, since_change, earlier)
 
     def valid_fraction_problem(self, stopped_on_laser: bool) -> str | None:
         """Why the run's laser data fall short of the protocol's ``min_valid_fraction``, or None.
@@ -74,8 +81,10 @@ class InterlockMonitor:
         return (f"only {self.valid} of {n} laser readings valid ({self.valid / n:.0%}; the protocol's "
                 f"stop.min_valid_fraction is {self.stop.min_valid_fraction:g})")
 
-    def check_monitors(self, seg: Segment, command: float, vm: float, im: float, since_change: float) -> None:
-        """Breakdown, amplifier trip, current trip and monitor departure from one monitor reading."""
+    def check_monitors(self, seg: Segment, command: float, vm: float, im: float, since_change: float,
+                       earlier: float | None = None) -> None:
+        """Breakdown, amplifier trip, current trip and monitor departure from one monitor reading
+        (``earlier``: as in :meth:`check`)."""
         s = self.stop
         if math.isnan(vm) or math.isnan(im):
             return
@@ -89,6 +98,7 @@ class InterlockMonitor:
                           < seg.ramp + seg.cycles / seg.freq
                           and len(self.recent) >= 8 and span >= 0.75 / seg.freq)  # a cycle seen, not a stall
             collapsed = full_cycle and max(v for _, v in self.recent) < 0.5 * seg.high
+            self.confirmed = self.confirmed or (full_cycle and not collapsed and seg.high > ENERGISED)
         collapsed = collapsed or (abs(im) > s.current_trip and command > ENERGISED and vm < 0.5 * command)
         if not collapsed:
             self.collapse_seen = 0
@@ -98,6 +108,12 @@ class InterlockMonitor:
         # one reading cannot tell a breakdown from an amplifier trip (both spike): the next one can. A
         # shorted film keeps drawing the current limit while commanded; a tripped amplifier draws none.
         if self.collapse_seen >= 2:
+            if abs(im) >= 0.1 * s.current_trip and not self.confirmed:
+                raise Interlock("shorted", f"the output never rose in this run: the voltage monitor reads "
+                                f"{vm / 1e3:.3g} kV at a command of {command / 1e3:.4g} kV, current {im * 1e3:.3g} mA: "
+                                "a film shorted before the run (broken in an earlier one?) or at its first step, or a "
+                                "wiring fault",
+                                failure=True)
             if abs(im) >= 0.1 * s.current_trip:
                 raise Interlock("breakdown", f"breakdown: the voltage monitor collapsed to {vm / 1e3:.3g} kV at a "
                                 f"command of {command / 1e3:.4g} kV, current {im * 1e3:.3g} mA",
@@ -111,10 +127,12 @@ class InterlockMonitor:
             # that step): a clocked acquisition sees that transient, which is the plan's, not a fault
             raise Interlock("current_trip", f"current trip: {abs(im) * 1e3:.3g} mA > {s.current_trip * 1e3:.3g} mA "
                             f"at {command / 1e3:.4g} kV")
-        if (seg.kind != "sine" and since_change > s.settle_time
-                and abs(vm - command) > s.monitor_tolerance * command + 50.0):
-            raise Interlock("monitor", f"voltage monitor {vm / 1e3:.4g} kV departs from the command "
-                            f"{command / 1e3:.4g} kV by more than {s.monitor_tolerance:.0%} + 50 V")
+        if seg.kind != "sine" and since_change > s.settle_time:
+            lo, hi = sorted((command, command if earlier is None else earlier))  # what the monitor may show
+            if not lo - s.monitor_tolerance * abs(lo) - 50.0 <= vm <= hi + s.monitor_tolerance * abs(hi) + 50.0:
+                raise Interlock("monitor", f"voltage monitor {vm / 1e3:.4g} kV departs from the command "
+                                f"{command / 1e3:.4g} kV by more than {s.monitor_tolerance:.0%} + 50 V")
+            self.confirmed = self.confirmed or command > ENERGISED
 
     def new_segment(self) -> None:
         self.recent.clear()

@@ -73,6 +73,8 @@ STOP_KINDS: dict[str, str] = {
     "laser_link": "the laser link lost readings in a row (timeouts, garbled or dropped replies)",
     "too_few_valid": "completed, but fewer valid laser readings than the protocol's minimum",
     "output_lost": "the amplifier output collapsed with no current (tripped or disabled)",
+    "shorted": "the output never rose in the run, drawing current: a film broken before it (or at its first step), "
+               "or a wiring fault",
     "current_trip": "the current exceeded the protocol's trip",
     "monitor": "the voltage monitor departed from the command",
     "interrupted": "a signal (Ctrl-C, SIGTERM, SIGHUP, ...)",

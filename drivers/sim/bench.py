@@ -78,6 +78,14 @@ def _sine_of(t0: float, rate: float, wave: np.ndarray) -> tuple[float, float, fl
     return t0, t0 + duration, ups / duration, float(wave.max() - wave.min())
 
 
+CAUSAL = 1e-9  # s: a step's target is the source this long before its end
+
+
+def _sample_index(t: float, t0: float, rate: float) -> int:
+    """The AO sample playing at t: sample k from t0 + k/rate on, a clock edge's rounding forgiven."""
+    return math.floor((t - t0) * rate + 1e-9)
+
+
 class SimulatedBench:
     """A running simulated rig. Use as a context manager; ``close()`` stops the simulators."""
 
@@ -152,7 +160,7 @@ class SimulatedBench:
     def source_voltage(self, t: float) -> float:
         if self._daq_ao is not None:
             t0, rate, wave = self._daq_ao
-            k = int((t - t0) * rate)
+            k = _sample_index(t, t0, rate)
             return 0.0 if k < 0 else float(wave[min(k, wave.size - 1)])
         return self.generator.output_voltage(t)
 
@@ -194,8 +202,7 @@ class SimulatedBench:
                          self._daq_constant_until(self.t)) if static else math.inf
                 if static and edge is not None and self._held_edges(min(t, until)):
                     continue
-                dt = (min(end, until) - self.t) if static else min(self.MAX_STEP, end - self.t)
-                self._step(dt)
+                self._step((min(end, until) - self.t) if static else min(self.MAX_STEP, end - self.t))
 
     def _held_edges(self, stop: float) -> bool:
         """A held, settled output up to ``stop``: every DAQ clock edge in it taken at once, the film's
@@ -222,7 +229,7 @@ class SimulatedBench:
         """The time up to which the DAQ's AO keeps its value at ``t`` (its waveform is a staircase of
         samples on the clock, holding its last one)."""
         t0, rate, wave = self._daq_ao
-        k = int((t - t0) * rate)
+        k = _sample_index(t, t0, rate)
         i = int(np.searchsorted(self._daq_changes, k, side="right"))
         return t0 + int(self._daq_changes[i]) / rate if i < self._daq_changes.size else math.inf
 
@@ -249,9 +256,11 @@ class SimulatedBench:
         return self.bending.equilibrium_angle(self.output) if not self.broken else self.theta
 
     def _step(self, dt: float) -> None:
+        """Integrate dt towards what the source drives during it: a change at its very end is felt
+        after it (an AI conversion on the clock edge that updates the AO sees the old output)."""
         spec, s = self.s.amplifier, self.s
         t_new = self.t + dt
-        target = self._target(t_new)
+        target = self._target(t_new - CAUSAL)
         lam = self.bending.lambda_1i + self.theta / self.bending.actuator.angle_scale
         c = float(capacitance(self.bending.actuator, lam))
         # slew-limited, and current-limited into the capacitive load (a step charges at the peak current)

@@ -4,7 +4,7 @@
 simulator on a pty, and the amplifier's monitors served as a SCPI multichannel voltmeter. The
 physics is advanced continuously on the real clock (not only when an instrument is read), and the
 amplifier's true output is appended to a truth file as JSON lines,
-``{"t": <time.monotonic() s>, "output": <V>, "output_on": <bool>}``, every iteration of the
+``{"t": <time.monotonic() s>, "output": <V>, "output_on": <bool>, "spot": <m>}``, every iteration of the
 physics loop (about every millisecond, at least every 2 ms on a quiet host) and on every change.
 """
 
@@ -63,7 +63,8 @@ class ServedRig:
             return
         b = self.bench
         out, on = float(b.output), bool(b.generator.ch[1].output)
-        self._truth.write(json.dumps({"t": time.monotonic(), "output": out, "output_on": on}) + "\n")
+        self._truth.write(json.dumps({"t": time.monotonic(), "output": out, "output_on": on,
+                                      "spot": float(b.laser_distance)}) + "\n")
 
     def refuse_generator(self, seconds: float) -> None:
         """The generator drops its connections and refuses new ones for ``seconds``."""

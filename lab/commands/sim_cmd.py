@@ -5,6 +5,11 @@ voltmeter), writes a hardware bench file pointing at them (runs on it need --arm
 hardware), and appends the amplifier's true output to a truth file (JSON lines). Stops on SIGTERM
 or Ctrl-C. SIGUSR1 makes the generator drop its connections and refuse new ones for
 --refuse-seconds (a generator that reboots or a network glitch, for rehearsing the watchdog).
+
+The operator's hand: the laser spot starts at ``--spot`` (mm from the clamp; default the tip) and
+moves when a line ``spot <mm>`` is typed on this process's input, as a person moves the real laser
+when `lab run` asks. A film broken in one run stays broken, as a real one does: the next run finds
+the output shorted at its first level and ends failed, saying so.
 """
 
 from __future__ import annotations
@@ -34,6 +39,8 @@ def add_parser(sub) -> None:
                    help="the LK-G link: a pty (POSIX) or pyserial's socket:// (default: pty where there is one)")
     s.add_argument("--refuse-seconds", type=float, default=1.0,
                    help="on SIGUSR1 the generator refuses connections this long (default 1 s)")
+    s.add_argument("--spot", type=float, help="the laser spot's first distance from the clamp, mm (default: the tip); "
+                   "type 'spot <mm>' on this process's input to move it")
     s.set_defaults(func=main)
 
 
@@ -78,6 +85,20 @@ current_channel = "{CURRENT_CHANNEL}"
 {cfg.actuator.to_toml()}"""
 
 
+def _hand(rig) -> None:
+    """``spot <mm>`` lines on stdin move the simulated laser spot (the operator's hand)."""
+    for line in sys.stdin:
+        words = line.split()
+        try:
+            if len(words) != 2 or words[0] != "spot" or not float(words[1]) >= 0:
+                raise ValueError
+        except ValueError:
+            print(f"lab sim serve: {line.strip()!r}: type 'spot <mm>' to move the laser spot", file=sys.stderr, flush=True)
+            continue
+        rig.bench.move_laser(float(words[1]) * 1e-3)
+        print(f"lab sim serve: laser spot at {float(words[1]):g} mm", file=sys.stderr, flush=True)
+
+
 def main(args: argparse.Namespace) -> int:
     cfg = load_bench(args.bench)
     if cfg.kind != "simulated":
@@ -92,7 +113,12 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     settings = dataclasses.replace(sim_settings(cfg, paced=True), laser_transport=args.laser)
+    if args.spot is not None and not args.spot >= 0:
+        raise InputError("--spot: a distance from the clamp in mm, >= 0")
     rig = ServedRig(settings, truth=args.truth)
+    if args.spot is not None:
+        rig.bench.move_laser(args.spot * 1e-3)
+    threading.Thread(target=_hand, args=(rig,), name="operator-hand", daemon=True).start()
     try:
         if hasattr(signal, "SIGUSR1"):
             signal.signal(signal.SIGUSR1, lambda *_: rig.refuse_generator(args.refuse_seconds))

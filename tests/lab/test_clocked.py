@@ -82,7 +82,7 @@ def test_held_stretches_taken_at_once_match_the_edge_by_edge_physics(src, tmp_pa
                                                                                        "stop_voltage = 3000.0")
     (tmp_path / "fast").mkdir(), (tmp_path / "slow").mkdir()
     _, fast = execute(tmp_path / "fast", text, cfg=clocked(src, laser_invalid=[(0.7, 0.015)]))
-    monkeypatch.setattr(SimulatedBench, "_held_edges", lambda self, stop: False)
+    monkeypatch.setattr(SimulatedBench, "_held_edges", lambda self, *a: False)
     _, slow = execute(tmp_path / "slow", text, cfg=clocked(src, laser_invalid=[(0.7, 0.015)]))
     with h5py.File(fast, "r") as f, h5py.File(slow, "r") as g:
         a, b = read_samples(f), read_samples(g)

@@ -118,15 +118,15 @@ def _execute(tmp_path, text, cfg=None, operator=None):
 
 
 def test_a_hold_without_samples_still_sees_a_breakdown_at_once(tmp_path):
-    text = ('[protocol]\nkind="step_hold"\nname="h"\n[hold]\nvoltages=[2000.0]\nhold=600.0\nrest=0.0\n'
-            'sample_rate=0.001\n')
+    text = ('[protocol]\nkind="step_hold"\nname="h"\n[hold]\nvoltages=[1000.0, 2000.0]\nhold=600.0\nrest=0.0\n'
+            'sample_rate=0.001\n')  # the film confirmed at 1 kV, so a collapse at 2 kV is its breakdown
     cfg = load_bench()
     cfg = dataclasses.replace(cfg, faults=dataclasses.replace(cfg.faults, breakdown_voltage=1500.0))
     res, rig = _execute(tmp_path, text, cfg)
     assert res.status == "completed" and "breakdown" in res.reason
     with open_run(tmp_path / "run.h5") as f:
         s = read_samples(f)
-    assert s["time"][-1] < 1.2  # seen within a tick of the level (1 s baseline), not after 600 s
+    assert s["time"][-1] < 601.2  # seen within a tick of the level (1 s baseline, 600 s at 1 kV), not after 600 s
     assert s["voltage_command"][-1] == 2000.0  # the reading that stopped the run is recorded
 
 

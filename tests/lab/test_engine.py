@@ -52,6 +52,17 @@ def test_breakdown_ends_the_ramp_as_asked(tmp_path):
     assert s["voltage_command"][-1] == pytest.approx(3500.0)
 
 
+def test_a_film_shorted_before_its_first_level_fails_the_run_not_completes_it(tmp_path):
+    """A breakdown is only a breakdown after the output has followed a command: a film already shorted
+    (broken in an earlier run) draws the current limit at 0 V from its first level on."""
+    res, path = execute(tmp_path, RAMP, cfg=bench(breakdown_voltage=150.0))  # gives way on the first rise
+    assert res.status == "failed" and "never rose" in res.reason
+    assert summarise(path).status == "failed"
+    from lab.runfile import ending, open_run
+    with open_run(path) as f:
+        assert ending(f, path).stop_kind == "shorted"
+
+
 def test_current_trip_interlock(tmp_path):
     text = HOLD + "\n[stop]\ncurrent_trip = 15e-6\n"
     leaky = dataclasses.replace(bench(), sim={**bench().sim, "leak_resistance": 1e8})  # 10 µA per kV

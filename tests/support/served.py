@@ -55,8 +55,9 @@ def lab_command() -> list[str]:
 
 class ServedRig:
     def __init__(self, tmp: Path, faults: str = "", refuse_seconds: float = 1.0, base: str = SIM_BENCH,
-                 laser: str = "pty"):
-        """``base``: a simulated bench file's text ending in ``[sim.faults]``; ``faults``: its keys."""
+                 laser: str = "pty", spot: float | None = None):
+        """``base``: a simulated bench file's text ending in ``[sim.faults]``; ``faults``: its keys;
+        ``spot``: the laser spot's first distance from the clamp (m; default the tip)."""
         self.tmp = Path(tmp)
         self.bench_in = self.tmp / "sim_bench.toml"
         self.bench_in.write_text(base + "\n" + faults, encoding="utf-8")
@@ -64,8 +65,9 @@ class ServedRig:
         self.truth_path = self.tmp / "truth.jsonl"
         self.proc = subprocess.Popen([*lab_command(), "sim", "serve", "--bench", str(self.bench_in), "--write-bench",
                                       str(self.bench), "--truth", str(self.truth_path), "--refuse-seconds",
-                                      str(refuse_seconds), "--laser", laser], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     stdin=subprocess.DEVNULL, cwd=self.tmp)
+                                      str(refuse_seconds), "--laser", laser,
+                                      *(["--spot", f"{spot * 1e3:g}"] if spot is not None else [])],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, stdin=subprocess.PIPE, cwd=self.tmp)
         end = time.monotonic() + 120
         while not self.bench.exists():
             if self.proc.poll() is not None:
@@ -81,6 +83,18 @@ class ServedRig:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
+
+    def move_spot(self, distance: float, timeout: float = 10.0) -> None:
+        """The operator's hand: the served laser spot to ``distance`` (m) from the clamp."""
+        self.proc.stdin.write(f"spot {distance * 1e3:.6g}\n".encode())
+        self.proc.stdin.flush()
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            rows = self.truth()
+            if rows and abs(rows[-1].get("spot", -1.0) - distance) < 1e-9:
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"the served spot did not move to {distance} m")
 
     def refuse_generator(self) -> None:
         os.kill(self.proc.pid, signal.SIGUSR1)
