@@ -12,6 +12,8 @@ pre-flight checks, and real hardware only with ``arm=True``.
 
 from __future__ import annotations
 
+import dataclasses
+
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +45,30 @@ def resolve_protocol(spec: str | Path) -> Path:
     return library_protocol(str(spec))
 
 
+def _commissioning(cfg, rig, accepted: bool, warnings: list[str], warn) -> bool:
+    """Refuse a rig without a passing commissioning record for these instruments, unless ``accepted``;
+    True if the run goes on without one."""
+    from drivers.errors import SafetyError
+
+    from .commission import gate_problems
+
+    problems = gate_problems(cfg, rig.identities)
+    if problems and not accepted:
+        raise SafetyError("refusing to energise an uncommissioned rig: " + "; ".join(problems))
+    if problems:
+        note = "running uncommissioned (--uncommissioned): " + "; ".join(problems)
+        warnings.append(note)
+        if warn is not None:
+            warn(note)
+    return bool(problems)
+
+
+def commissioned_laser_rate(cfg) -> float | None:
+    from .commission import laser_rate
+
+    return laser_rate(cfg)
+
+
 def check_space(out: Path, plan, n_samples: int) -> None:
     """Refuse before arming when the output folder cannot hold the run's file."""
     from .recorder import planned_bytes
@@ -70,7 +96,8 @@ class _NoOperator:
 def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path = "runs", meta: dict | None = None,
         arm: bool = False, operator: Callable[[float], None] | Any | None = None,
         subscribers: Sequence | Callable[[Any, list], Sequence] = (), confirm: Callable[[Any], bool] | None = None,
-        warn: Callable[[str], None] | None = None, unmonitored: bool = False) -> RunResult:
+        warn: Callable[[str], None] | None = None, unmonitored: bool = False,
+        uncommissioned: bool = False) -> RunResult:
     """Run ``protocol`` (a file or a shipped protocol's name) on ``bench`` (default: the embedded
     simulated bench); the run file goes to ``out``.
 
@@ -82,7 +109,9 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     window), or a function of (protocol, plan) returning them, called once pre-flight has passed.
     ``warn``: called with each pre-flight note (they are also in the result). ``unmonitored``: a
     hardware bench without amplifier monitors is refused unless it is True (the command line:
-    ``--unmonitored``); it is recorded in the run file.
+    ``--unmonitored``); it is recorded in the run file. ``uncommissioned``: a hardware rig without a
+    passing commissioning record for its instruments (lab.commission) is refused unless it is True
+    (``--uncommissioned``); it is recorded in the run file.
     """
     from drivers.errors import SafetyError
     from lab.preflight import validate
@@ -101,7 +130,10 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     proto, ptext = load_protocol(ppath)
     cfg = load_bench(None if bench is None else str(bench))
     run_meta(cfg, meta)  # a bad meta is refused before anything is opened
-    plan, warnings = validate(proto, cfg.limits, str(ppath))
+    limits = cfg.limits
+    if cfg.kind == "hardware" and (measured := commissioned_laser_rate(cfg)) is not None:
+        limits = dataclasses.replace(limits, laser_rate=min(limits.laser_rate or measured, 0.8 * measured))
+    plan, warnings = validate(proto, limits, str(ppath))
     blind = cfg.kind == "hardware" and cfg.acquisition is None and cfg.monitors.get("kind", "none") == "none"
     if blind and not unmonitored:
         raise SafetyError(f"{cfg.path}: [monitors] kind = \"none\": without the amplifier's monitors a breakdown, an "
@@ -132,7 +164,9 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     try:
         if refused := rig.cannot_play(plan):
             raise SafetyError(f"{ppath}: the source cannot play this plan, refused before arming: " + "; ".join(refused))
-        recorder = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities, meta, unmonitored=blind),
+        uncommissioned = cfg.kind == "hardware" and _commissioning(cfg, rig, uncommissioned, warnings, warn)
+        recorder = Recorder(path, run_metadata(proto, ptext, cfg, rig.identities, meta, unmonitored=blind,
+                                               uncommissioned=uncommissioned),
                             clock_kind=cfg.clock,
                             plan=plan)
         subs = subscribers(proto, plan) if callable(subscribers) else subscribers

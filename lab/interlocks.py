@@ -122,9 +122,12 @@ class InterlockMonitor:
                             f"a command of {command / 1e3:.4g} kV with no current (tripped or disabled)")
         if collapsed:
             return
-        if abs(im) > s.current_trip and (seg.kind == "sine" or since_change > s.settle_time):
+        # an arbitrary waveform's steep stretch within MONITOR_LAG (a sine's drive current is judged whole)
+        moving = seg.kind == "waveform" and earlier is not None and abs(command - earlier) > 50.0
+        if abs(im) > s.current_trip and not moving and (seg.kind == "sine" or since_change > s.settle_time):
             # a level step charges the film at up to the amplifier's 1 ms peak rating (pre-flight checks
-            # that step): a clocked acquisition sees that transient, which is the plan's, not a fault
+            # that step), and so does a waveform's steep stretch: a reading in that transient (the
+            # plan's, not a fault) is not a current trip
             raise Interlock("current_trip", f"current trip: {abs(im) * 1e3:.3g} mA > {s.current_trip * 1e3:.3g} mA "
                             f"at {command / 1e3:.4g} kV")
         if seg.kind != "sine" and since_change > s.settle_time:

@@ -86,7 +86,7 @@ def run_meta(cfg: BenchConfig, given: dict | None = None) -> dict:
 
 
 def run_metadata(protocol, protocol_text: str, cfg: BenchConfig, identities: dict[str, str],
-                 meta: dict | None = None, unmonitored: bool = False) -> dict[str, str]:
+                 meta: dict | None = None, unmonitored: bool = False, uncommissioned: bool = False) -> dict[str, str]:
     """The root attributes of a run file (the recorder adds its own: ids, times, the writer)."""
     m = run_meta(cfg, meta)
     return {"sample": m["sample"], "operator": m["operator"], "note": m["note"], "tags": json.dumps(m["tags"]),
@@ -94,7 +94,8 @@ def run_metadata(protocol, protocol_text: str, cfg: BenchConfig, identities: dic
             "bench": cfg.text, "actuator": cfg.actuator.to_toml(), "instruments": json.dumps(identities),
             "bench_resolved": json.dumps(resolved_bench(cfg)), "package_versions": json.dumps(package_versions()),
             "acquisition": json.dumps({**acquisition_record(protocol, cfg),
-                                       "unmonitored_acknowledged": bool(unmonitored)})}
+                                       "unmonitored_acknowledged": bool(unmonitored),
+                                       "uncommissioned_acknowledged": bool(uncommissioned)})}
 
 
 def acquisition_record(protocol, cfg: BenchConfig) -> dict:

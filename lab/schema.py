@@ -40,7 +40,8 @@ ROOT_ATTRS: tuple[Field, ...] = (
           "check it"),
     Field("acquisition", "", "str", "how the samples were timed, JSON: `clock` `daq` (every sample on the DAQ's "
           "sample clock at `rate` S/s, read in blocks of `block` s) or `software` (polled); `protocol_rate`; "
-          "`unmonitored_acknowledged` (a hardware bench without monitors, run with `--unmonitored`)"),
+          "`unmonitored_acknowledged` (a hardware bench without monitors, run with `--unmonitored`); "
+          "`uncommissioned_acknowledged` (a rig without a passing commissioning record, run with `--uncommissioned`)"),
     Field("flush_interval", "s", "f8", "samples reach the disk at least this often"),
     Field("writer_pid", "", "i8", "process id of the writer (inspect uses it to tell running from interrupted)"),
     Field("writer_host", "", "str", "host name of the writer"),

@@ -24,6 +24,12 @@ class Faults:
     overcurrent_at: float | None = None  # the amplifier trips on overcurrent at this time
     meter_slow_read: float | None = None  # the meter's n-th READ? (counted from 1) answers late ...
     meter_slow_reply: float = 1.5  # ... by this many seconds (inside its 2 s VISA timeout)
+    # what commissioning must catch, each a behaviour no manual rules out (lab/commission.py):
+    generator_idle_at_offset: bool = False  # an armed burst rests at its offset, not its start phase
+    generator_late_off: bool = False  # OUTP OFF during a burst takes effect only at the burst's end
+    meter_swapped: bool = False  # the monitors' voltage and current channels are swapped
+
+    FLAGS = ("generator_idle_at_offset", "generator_late_off", "meter_swapped")
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], where: str = "sim.faults") -> "Faults":
@@ -33,7 +39,10 @@ class Faults:
                 raise ValueError(f"{where}.{k}: unknown fault (known: {', '.join(sorted(known))})")
         out = cls()
         for k, v in data.items():
-            if k.endswith("_rate"):
+            if k in cls.FLAGS:
+                if not isinstance(v, bool):
+                    raise ValueError(f"{where}.{k}: true or false, got {v!r}")
+            elif k.endswith("_rate"):
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
                     raise ValueError(f"{where}.{k}: a probability in [0, 1], got {v!r}")
                 v = float(v)

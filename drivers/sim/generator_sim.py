@@ -67,6 +67,7 @@ class Channel:
     arb_name: str | None = None
     srate: float = 40e3
     triggered_at: float | None = None
+    off_at: float | None = None  # (fault generator_late_off) when a deferred OUTP OFF takes effect
     changed_at: float = 0.0
     inverted: bool = False  # OUTP:POL INV
     modulation: dict[str, bool] = field(default_factory=lambda: dict.fromkeys(MODULATIONS, False))
@@ -126,7 +127,8 @@ class GeneratorSimulator(ScpiServer):
         """The real voltage at the output connector into a high-impedance load at time t."""
         with self._lock:
             c = self.ch[channel]
-            return self._shaped(c, t, self._level(c, t)) * c.factor if c.output else 0.0
+            on = c.output or (c.off_at is not None and t < c.off_at)
+            return self._shaped(c, t, self._level(c, t)) * c.factor if on else 0.0
 
     @staticmethod
     def _shaped(c: Channel, t: float, v: float) -> float:
@@ -177,7 +179,7 @@ class GeneratorSimulator(ScpiServer):
             if not c.burst:
                 return sine(t - c.changed_at)
             if c.triggered_at is None or t < c.triggered_at:
-                return sine(0.0)
+                return c.offset if self.faults.generator_idle_at_offset else sine(0.0)
             tau = t - c.triggered_at
             return sine(tau) if tau < c.ncycles / c.freq else sine(0.0)
         if c.func == "ARB" and c.arb_name in c.arbs:
@@ -266,7 +268,11 @@ class GeneratorSimulator(ScpiServer):
         if path == "OUTP":
             if query:
                 return "1" if c.output else "0"
-            c.output = arg.upper() in ("ON", "1")
+            on = arg.upper() in ("ON", "1")
+            end = c.burst_end()
+            c.off_at = end if (not on and c.output and self.faults.generator_late_off and end is not None
+                               and end > now) else None
+            c.output = on
             return None
         if path == "OUTP:POL":
             if query:

@@ -50,6 +50,8 @@ class ServedRig:
 
     def _monitor_volts(self) -> dict[str, float]:
         vm, im = self.bench.monitors()
+        if self.bench.s.faults.meter_swapped:  # wired the wrong way round
+            vm, im = im, vm
         return {VOLTAGE_CHANNEL: vm, CURRENT_CHANNEL: im}
 
     def _physics(self) -> None:

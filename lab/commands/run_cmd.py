@@ -9,10 +9,10 @@ import sys
 from tqdm import tqdm
 
 from analysis.errors import InputError
-from drivers.errors import SafetyError
 from protocols.plan import plan_duration
 
 from ..operator import ConsoleOperator
+from .arming import confirm_typed
 
 
 def add_parser(sub) -> None:
@@ -25,6 +25,8 @@ def add_parser(sub) -> None:
     p.add_argument("--arm", action="store_true", help="energise real hardware without the typed confirmation")
     p.add_argument("--unmonitored", action="store_true",
                    help="accept a hardware bench without amplifier monitors (breakdown, trips, a wrong gain undetected)")
+    p.add_argument("--uncommissioned", action="store_true",
+                   help="accept a hardware rig without a passing commissioning record (lab commission)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--live", action="store_true", help="show the live window (pyqtgraph) during the run")
     p.add_argument("--sample", help="the specimen's id, stored with the run (over the bench's [meta] sample)")
@@ -57,14 +59,8 @@ class Progress:
 def _confirm_arm(cfg, args) -> bool:
     if cfg.kind != "hardware" or args.arm:
         return True
-    if not sys.stdin.isatty():
-        raise SafetyError("refusing to energise real hardware: give --arm, or run interactively to confirm")
-    try:
-        answer = input(f"This will energise {cfg.name} up to {cfg.limit_voltage / 1e3:.4g} kV. Type ARM to go on: ")
-    except (EOFError, KeyboardInterrupt):
-        raise SafetyError("not armed: the confirmation was not typed") from None
-    if answer.strip() != "ARM":
-        raise SafetyError("not armed: the confirmation was not typed")
+    confirm_typed(f"This will energise {cfg.name} up to {cfg.limit_voltage / 1e3:.4g} kV. Type ARM to go on: ",
+                  "energise real hardware")
     return True
 
 
@@ -115,7 +111,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         res = run(args.protocol, args.bench, args.out, meta=meta, arm=args.arm, subscribers=start,
                   operator=ConsoleOperator, confirm=lambda cfg: _confirm_arm(cfg, args),
-                  warn=lambda w: print(f"note: {w}", file=sys.stderr), unmonitored=args.unmonitored)
+                  warn=lambda w: print(f"note: {w}", file=sys.stderr), unmonitored=args.unmonitored,
+                  uncommissioned=args.uncommissioned)
     finally:
         for sub in opened:
             if hasattr(sub, "proc"):  # the live window: it stays open, saying how the run ended

@@ -101,7 +101,7 @@ def test_hardware_is_not_energised_without_arming(hardware):
 
 def test_kill_9_loses_at_most_one_flush_and_the_watchdog_makes_it_safe(hardware):
     gen, bench, proto, out = hardware
-    p = start(bench, proto, out, "--arm", "--unmonitored")
+    p = start(bench, proto, out, "--arm", "--unmonitored", "--uncommissioned")
     path = wait_for_samples(out, 60)  # 1 s of baseline and 2 kV
     assert wait_until(lambda: gen.ch[1].output and gen.ch[1].offset == pytest.approx(2.0))
     time.sleep(1.3)
@@ -124,7 +124,7 @@ def test_kill_9_loses_at_most_one_flush_and_the_watchdog_makes_it_safe(hardware)
 
 def test_sigterm_ends_aborted_and_safe(hardware):
     gen, bench, proto, out = hardware
-    p = start(bench, proto, out, "--arm", "--unmonitored")
+    p = start(bench, proto, out, "--arm", "--unmonitored", "--uncommissioned")
     path = wait_for_samples(out, 40)
     assert wait_until(lambda: gen.ch[1].output)
     p.send_signal(signal.SIGTERM)

@@ -161,13 +161,13 @@ def test_the_operator_prompt_is_at_0_V_and_times_out(rig, tmp_path):
 HOLD_NO_SAMPLES = """
 [protocol]
 kind = "step_hold"
-name = "a hold with no samples"
+name = "holds with no samples"
 [hold]
-voltages = [2000.0]
-hold = 600.0
+voltages = [1000.0, 2000.0]
+hold = 20.0
 rest = 0.0
 sample_rate = 0.001
-"""
+"""  # the film confirmed at 1 kV, so its collapse at 2 kV is a breakdown
 
 
 def test_breakdown_during_a_hold_with_no_samples_is_seen(tmp_path):
@@ -179,7 +179,7 @@ def test_breakdown_during_a_hold_with_no_samples_is_seen(tmp_path):
         code, _, err = run.wait(timeout=120)
         s = summarise(run.file())
         assert code == 0 and s.status == "completed" and "breakdown" in s.reason, err
-        assert time.monotonic() - t0 < 30  # seen at once, not after the 600 s hold
+        assert time.monotonic() - t0 < 35  # seen at once, not at the end of the 20 s hold
         assert rig.zero_since(t0, hold=0.3) < 30
         assert abs(rig.output_now()) <= 1.0
     finally:
@@ -344,7 +344,7 @@ def test_sim_serve_stops_on_sigterm(tmp_path):
     rig.proc.send_signal(signal.SIGTERM)
     assert rig.proc.wait(timeout=10) == 0
     rows = rig.truth()
-    assert rows and all(set(r) == {"t", "output", "output_on"} for r in rows)  # every line whole
+    assert rows and all(set(r) == {"t", "output", "output_on", "spot"} for r in rows)  # every line whole
     assert all(b["t"] >= a["t"] for a, b in zip(rows, rows[1:]))
 
 

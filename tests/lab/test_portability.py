@@ -76,7 +76,7 @@ def test_the_hardware_path_runs_armed_without_what_windows_lacks(tmp_path):
     rig = ServedRig(tmp_path, laser="socket")
     try:
         p = _lab("run", str(protocol(tmp_path, HOLD.replace("hold = 120.0", "hold = 2.0"))), "--bench", str(rig.bench),
-                 "--arm", "--out", str(tmp_path / "runs"), "--quiet", block=WINDOWS)
+                 "--arm", "--uncommissioned", "--out", str(tmp_path / "runs"), "--quiet", block=WINDOWS)
         assert p.returncode == 0, p.stderr
         assert summarise(next((tmp_path / "runs").glob("*.h5"))).status == "completed"
         assert abs(rig.output_now()) <= 1.0

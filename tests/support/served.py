@@ -149,10 +149,12 @@ class Run:
     """`lab run ... --arm` on the served rig, with stderr collected line by line."""
 
     def __init__(self, rig: ServedRig, protocol: Path, *extra: str, cwd: Path | None = None, stdin=subprocess.DEVNULL,
-                 preexec=None, out: Path | None = None):
+                 preexec=None, out: Path | None = None, commissioned: bool = False):
+        """``commissioned``: the run must pass the commissioning gate (else ``--uncommissioned``)."""
         self.out = out or rig.tmp / "runs"
+        gate = () if commissioned else ("--uncommissioned",)
         self.proc = subprocess.Popen([*lab_command(), "run", str(protocol), "--bench", str(rig.bench), "--out",
-                                      str(self.out), "--quiet", "--arm", *extra], stdout=subprocess.PIPE,
+                                      str(self.out), "--quiet", "--arm", *gate, *extra], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, stdin=stdin, cwd=cwd or rig.tmp, preexec_fn=preexec)
         self.err: list[str] = []
         self._t = threading.Thread(target=self._collect, daemon=True)

@@ -1,0 +1,78 @@
+"""`lab commission` on the served rig: it passes on a rig that behaves as the manuals say, each
+simulated misbehaviour fails the check that should catch it, and the record gates `lab run --arm`."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+import pytest
+
+from lab.commission import record_path
+from lab.runfile import open_run, summarise
+from tests.support.served import HOLD, Run, ServedRig, lab_command, protocol
+
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="the served rig's signals are POSIX")
+
+SHORT = HOLD.replace("hold = 120.0", "hold = 1.0")
+
+
+def commission(rig, *extra, arm=True):
+    return subprocess.run([*lab_command(), "commission", "--bench", str(rig.bench), "--burst-seconds", "1.5",
+                           *(["--arm"] if arm else []), *extra], capture_output=True, text=True, timeout=120,
+                          stdin=subprocess.DEVNULL)
+
+
+def test_a_healthy_rig_is_commissioned_and_its_record_lets_runs_arm(tmp_path):
+    rig = ServedRig(tmp_path)
+    try:
+        refused = Run(rig, protocol(tmp_path, SHORT), out=tmp_path / "refused", commissioned=True)
+        code, _, err = refused.wait()
+        assert code == 2 and "no commissioning record" in err and "lab commission" in err
+        assert not list((tmp_path / "refused").glob("*.h5"))
+        p = commission(rig, arm=False)
+        assert p.returncode == 2 and "--arm" in p.stderr  # no TTY, no --arm: nothing is driven
+        assert not record_path(rig.bench).exists()
+        p = commission(rig)
+        assert p.returncode == 0, p.stdout + p.stderr
+        rec = json.loads(record_path(rig.bench).read_text())
+        assert rec["passed"] and {c["name"] for c in rec["checks"]} == {
+            "scan_order", "idle_level", "trigger_sync", "off_mid_burst", "laser_rate"}
+        sync = next(c for c in rec["checks"] if c["name"] == "trigger_sync")
+        assert sync["measured"]["opc_seconds"] > 1.0  # the simulator's *OPC? waits for the 1.5 s burst
+        assert abs(rig.output_now()) <= 1.0
+        run = Run(rig, protocol(tmp_path, SHORT, "again.toml"), out=tmp_path / "runs", commissioned=True)
+        code, _, err = run.wait()
+        assert code == 0, err
+        with open_run(run.file()) as f:
+            assert json.loads(f.attrs["acquisition"])["uncommissioned_acknowledged"] is False
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize("faults, failing, words", [
+    ("meter_swapped = true", {"scan_order", "idle_level", "off_mid_burst"}, ["swapped", "not measured"]),
+    ("generator_idle_at_offset = true\ngenerator_late_off = true", {"idle_level", "off_mid_burst"},
+     ["start phase", "wait for its end"]),
+], ids=["meter", "generator"])
+def test_each_misbehaviour_fails_its_check_and_the_rig_may_not_arm(tmp_path, faults, failing, words):
+    rig = ServedRig(tmp_path, faults=faults)
+    try:
+        p = commission(rig)
+        assert p.returncode == 1, p.stdout + p.stderr
+        rec = json.loads(record_path(rig.bench).read_text())
+        assert {c["name"] for c in rec["checks"] if not c["ok"]} == failing, rec
+        assert all(w in p.stdout for w in words), p.stdout
+        assert abs(rig.output_now()) <= 1.0
+        run = Run(rig, protocol(tmp_path, SHORT), out=tmp_path / "refused", commissioned=True)
+        code, _, err = run.wait()
+        assert code == 2 and f"check {sorted(failing)[0]} failed" in err
+        anyway = Run(rig, protocol(tmp_path, SHORT, "anyway.toml"), out=tmp_path / "anyway")  # --uncommissioned
+        code, _, err = anyway.wait()
+        assert "running uncommissioned" in err
+        with open_run(anyway.file()) as f:
+            assert json.loads(f.attrs["acquisition"])["uncommissioned_acknowledged"] is True
+        assert summarise(anyway.file()).status in ("completed", "aborted", "failed")
+    finally:
+        rig.close()
