@@ -100,12 +100,28 @@ class InstantDaq:
         pass
 
 
-def engine_ceiling(d: Path, seconds: float, rate: float) -> float:
+def daq_hold(rate: float, seconds: float, clock: str = "virtual"):
+    """(bench, protocol, plan, rig): a hold on the simulated DAQ bench at ``rate`` S/s per channel."""
     cfg = load_bench(BENCHES / "simulated_daq.toml")
-    cfg = dataclasses.replace(cfg, acquisition={**cfg.acquisition, "rate": rate})
+    cfg = dataclasses.replace(cfg, clock=clock, acquisition={**cfg.acquisition, "rate": rate})
     proto = protocol_from_toml(HOLD.format(hold=seconds))
     plan, _ = validate(proto, cfg.limits)
-    rig = Rig(cfg)
+    return cfg, proto, plan, Rig(cfg)
+
+
+def run_on(rig, proto, plan, path: Path, clock_kind: str):
+    """(how the run ended, its wall time in s): ``plan`` on ``rig``, recorded to ``path``."""
+    rec = Recorder(path, {}, clock_kind)
+    t = time.perf_counter()
+    try:
+        res = run(proto, plan, rig, rec, armed=True)
+    finally:
+        rig.close()
+    return res, time.perf_counter() - t
+
+
+def engine_ceiling(d: Path, seconds: float, rate: float) -> float:
+    cfg, proto, plan, rig = daq_hold(rate, seconds)
     rig.acquisition.backend = InstantDaq(rig.acquisition.backend)
     rec = Recorder(d / "engine.h5", {}, "virtual")
     t = time.perf_counter()
@@ -119,11 +135,7 @@ def engine_ceiling(d: Path, seconds: float, rate: float) -> float:
 
 def headroom(d: Path, rate: float, seconds: float) -> dict:
     """The simulated DAQ bench on the virtual clock: wall time of the run and of the simulator's reads."""
-    cfg = load_bench(BENCHES / "simulated_daq.toml")
-    cfg = dataclasses.replace(cfg, acquisition={**cfg.acquisition, "rate": rate})
-    proto = protocol_from_toml(HOLD.format(hold=seconds))
-    plan, _ = validate(proto, cfg.limits)
-    rig = Rig(cfg)
+    cfg, proto, plan, rig = daq_hold(rate, seconds)
     daq = rig.acquisition.backend
     spent = [0.0]
     real_read = daq.read_ai
@@ -135,13 +147,7 @@ def headroom(d: Path, rate: float, seconds: float) -> dict:
         finally:
             spent[0] += time.perf_counter() - t
     daq.read_ai = timed
-    rec = Recorder(d / f"headroom_{rate:g}.h5", {}, "virtual")
-    t = time.perf_counter()
-    try:
-        res = run(proto, plan, rig, rec, armed=True)
-    finally:
-        rig.close()
-    wall = time.perf_counter() - t
+    res, wall = run_on(rig, proto, plan, d / f"headroom_{rate:g}.h5", "virtual")
     device = cfg.samples(plan) / rate
     return dict(status=res.status, device=device, whole=device / wall, sim=device / spent[0],
                 engine=device / (wall - spent[0]))
@@ -149,11 +155,7 @@ def headroom(d: Path, rate: float, seconds: float) -> dict:
 
 def sustained(d: Path, rate: float, seconds: float) -> dict:
     """The simulated DAQ bench on the real clock at ``rate``."""
-    cfg = load_bench(BENCHES / "simulated_daq.toml")
-    cfg = dataclasses.replace(cfg, clock="real", acquisition={**cfg.acquisition, "rate": rate})
-    proto = protocol_from_toml(HOLD.format(hold=seconds))
-    plan, _ = validate(proto, cfg.limits)
-    rig = Rig(cfg)
+    cfg, proto, plan, rig = daq_hold(rate, seconds, clock="real")
     daq = rig.acquisition.backend
     lags = []
     real_read = daq.read_ai
@@ -163,17 +165,12 @@ def sustained(d: Path, rate: float, seconds: float) -> dict:
         lags.append(rig.clock.now() - (daq._t0 + daq._read / daq.rate))  # how far the reads trail the device
         return out
     daq.read_ai = timed
-    rec = Recorder(d / f"sustained_{rate:g}.h5", {}, "real")
-    t = time.monotonic()
-    try:
-        res = run(proto, plan, rig, rec, armed=True)
-    finally:
-        rig.close()
+    res, wall = run_on(rig, proto, plan, d / f"sustained_{rate:g}.h5", "real")
     with h5py.File(d / f"sustained_{rate:g}.h5", "r") as f:
         in_file = f["samples/time"].size
         held = int(np.count_nonzero(f["samples/voltage_command"][:] == 2000.0))
     half = len(lags) // 2
-    return dict(rate=rate, status=res.status, reason=res.reason, wall=time.monotonic() - t, planned=cfg.samples(plan),
+    return dict(rate=rate, status=res.status, reason=res.reason, wall=wall, planned=cfg.samples(plan),
                 in_file=in_file, lag_max=max(lags) if lags else float("nan"),
                 lag_growth=(np.mean(lags[half:]) - np.mean(lags[:half])) / (seconds / 2) if half else float("nan"),
                 hold_error=held / rate - seconds)

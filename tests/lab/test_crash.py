@@ -19,6 +19,7 @@ import pytest
 from drivers.sim.generator_sim import GeneratorSimulator
 from drivers.sim.keyence_sim import KeyenceSimulator
 from lab.runfile import read_samples, open_run, summarise
+from tests.support.hardware import simulators_as_hardware
 
 HOLD = """
 [protocol]
@@ -37,22 +38,7 @@ def hardware(tmp_path):
     gen = GeneratorSimulator()
     laser = KeyenceSimulator(lambda: (1e-3, 1e-3))
     bench = tmp_path / "bench.toml"
-    bench.write_text(f"""
-[bench]
-name = "simulators seen as hardware"
-kind = "hardware"
-[amplifier]
-limit_voltage = 6500.0
-[source]
-address = "{gen.address}"
-[laser]
-port = "{laser.port}"
-baud = 115200
-[actuator]
-preset = "table1"
-shear_modulus = 15e3
-spring_rate = 200.0
-""")
+    bench.write_text(simulators_as_hardware(gen, laser))
     proto = tmp_path / "hold.toml"
     proto.write_text(HOLD)
     yield gen, bench, proto, tmp_path / "out"

@@ -8,6 +8,7 @@ from drivers.errors import SafetyError
 from drivers.sim.generator_sim import GeneratorSimulator
 from drivers.sim.keyence_sim import KeyenceSimulator
 from lab import api
+from tests.support.hardware import simulators_as_hardware
 
 
 @pytest.fixture
@@ -15,22 +16,7 @@ def rig_33220a(tmp_path):
     gen = GeneratorSimulator(idn="Agilent Technologies,33220A,SIMX,2.0")
     laser = KeyenceSimulator(lambda: (1e-3, 1e-3))
     bench = tmp_path / "bench.toml"
-    bench.write_text(f"""
-[bench]
-name = "a 33220A seen as hardware"
-kind = "hardware"
-[amplifier]
-limit_voltage = 6500.0
-[source]
-address = "{gen.address}"
-[laser]
-port = "{laser.port}"
-baud = 115200
-[actuator]
-preset = "table1"
-shear_modulus = 15e3
-spring_rate = 200.0
-""")
+    bench.write_text(simulators_as_hardware(gen, laser, "a 33220A seen as hardware"))
     yield gen, bench, tmp_path / "out"
     laser.close()
     gen.close()
