@@ -13,7 +13,6 @@ pre-flight checks, and real hardware only with ``arm=True``.
 from __future__ import annotations
 
 import dataclasses
-
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,12 +60,6 @@ def _commissioning(cfg, rig, accepted: bool, warnings: list[str], warn) -> bool:
         if warn is not None:
             warn(note)
     return bool(problems)
-
-
-def commissioned_laser_rate(cfg) -> float | None:
-    from .commission import laser_rate
-
-    return laser_rate(cfg)
 
 
 def check_space(out: Path, plan, n_samples: int) -> None:
@@ -117,6 +110,7 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     from lab.preflight import validate
     from protocols.load import load_protocol
 
+    from .commission import laser_rate as commissioned_laser_rate
     from .config import load_bench
     from .engine import run as run_engine
     from .operator import CallbackOperator
@@ -131,7 +125,7 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     cfg = load_bench(None if bench is None else str(bench))
     run_meta(cfg, meta)  # a bad meta is refused before anything is opened
     limits = cfg.limits
-    if cfg.kind == "hardware" and (measured := commissioned_laser_rate(cfg)) is not None:
+    if cfg.kind == "hardware" and (measured := commissioned_laser_rate(cfg)) is not None:  # what the link sustains
         limits = dataclasses.replace(limits, laser_rate=min(limits.laser_rate or measured, 0.8 * measured))
     plan, warnings = validate(proto, limits, str(ppath))
     blind = cfg.kind == "hardware" and cfg.acquisition is None and cfg.monitors.get("kind", "none") == "none"

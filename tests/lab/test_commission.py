@@ -76,3 +76,20 @@ def test_each_misbehaviour_fails_its_check_and_the_rig_may_not_arm(tmp_path, fau
         assert summarise(anyway.file()).status in ("completed", "aborted", "failed")
     finally:
         rig.close()
+
+
+def test_a_commissioned_laser_rate_bounds_the_plans_sample_rate(tmp_path):
+    """The polled rate measured through the real adapter, not the baud rate's figure, is what preflight
+    holds a plan to (before anything is opened)."""
+    from lab import api
+    from lab.config import BENCHES
+    from protocols.load import ProtocolError
+
+    bench = tmp_path / "rig.toml"
+    bench.write_text((BENCHES / "example_hardware.toml").read_text())
+    record_path(bench).write_text(json.dumps({"identities": {}, "checks": [
+        {"name": "laser_rate", "ok": True, "measured": {"polls_per_second": 30.0}, "detail": ""}]}))
+    with pytest.raises(ProtocolError, match="sample rate: 40 Hz exceeds what the laser link sustains \\(24 polls/s\\)"):
+        api.run(protocol(tmp_path, SHORT.replace("sample_rate = 20.0", "sample_rate = 40.0")), bench, tmp_path / "o",
+                arm=True, unmonitored=True)
+    assert not (tmp_path / "o").exists()
