@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .rig import COMMAND_GRACE
+
 RECORD_SUFFIX = ".commission.json"
 LEVEL = 0.5  # source volts every check drives
 LEVEL_TOLERANCE = 0.1  # of LEVEL: a reading within this is the level, below it 0 V
@@ -146,22 +148,27 @@ def check_laser_rate(rig) -> Check:
 
 
 def run_checks(rig, burst_seconds: float) -> list[Check]:
-    """Every check the bench allows, each ending with the output off (the caller makes the rig safe)."""
+    """Every check the bench allows, each ending with the output off (the caller makes the rig safe).
+    Before each, the rig's watchdog is told how long it may take (a burst, a query waiting for it)."""
     checks: list[Check] = []
     gen = getattr(rig.source, "gen", None)
+
+    def run(check, *args) -> Check:
+        rig.heartbeat(COMMAND_GRACE + 2 * burst_seconds)
+        return check(rig, *args)
     if gen is None or rig.monitor_inputs is None:
         checks.append(Check("generator", True, {}, "not applicable: the generator checks need a generator source "
                             "and SCPI monitors (a DAQ rig's checks are not built yet)"))
     else:
-        scan = check_scan_order(rig, gen)
-        checks += [scan, check_trigger_sync(rig, gen, burst_seconds)]
+        scan = run(check_scan_order, gen)
+        checks += [scan, run(check_trigger_sync, gen, burst_seconds)]
         if scan.ok:  # the other two read the voltage channel
-            checks += [check_idle_level(rig, gen), check_off_mid_burst(rig, gen, burst_seconds)]
+            checks += [run(check_idle_level, gen), run(check_off_mid_burst, gen, burst_seconds)]
         else:
             blind = "not measured: the voltage channel does not read the source (scan_order)"
             checks += [Check("idle_level", False, {}, blind), Check("off_mid_burst", False, {}, blind)]
     if rig.laser is not None:
-        checks.append(check_laser_rate(rig))
+        checks.append(run(check_laser_rate))
     return checks
 
 

@@ -18,8 +18,8 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="the served rig's sig
 SHORT = HOLD.replace("hold = 120.0", "hold = 1.0")
 
 
-def commission(rig, *extra, arm=True):
-    return subprocess.run([*lab_command(), "commission", "--bench", str(rig.bench), "--burst-seconds", "1.5",
+def commission(rig, *extra, arm=True, burst=1.5):
+    return subprocess.run([*lab_command(), "commission", "--bench", str(rig.bench), "--burst-seconds", str(burst),
                            *(["--arm"] if arm else []), *extra], capture_output=True, text=True, timeout=120,
                           stdin=subprocess.DEVNULL)
 
@@ -34,13 +34,14 @@ def test_a_healthy_rig_is_commissioned_and_its_record_lets_runs_arm(tmp_path):
         p = commission(rig, arm=False)
         assert p.returncode == 2 and "--arm" in p.stderr  # no TTY, no --arm: nothing is driven
         assert not record_path(rig.bench).exists()
-        p = commission(rig)
+        p = commission(rig, burst=6.0)  # the checks outlast the arming's grace: the watchdog is told
         assert p.returncode == 0, p.stdout + p.stderr
         rec = json.loads(record_path(rig.bench).read_text())
         assert rec["passed"] and {c["name"] for c in rec["checks"]} == {
             "scan_order", "idle_level", "trigger_sync", "off_mid_burst", "laser_rate"}
         sync = next(c for c in rec["checks"] if c["name"] == "trigger_sync")
-        assert sync["measured"]["opc_seconds"] > 1.0  # the simulator's *OPC? waits for the 1.5 s burst
+        assert sync["measured"]["opc_seconds"] > 5.0  # the simulator's *OPC? waits for the 6 s burst
+        assert "TRIP" not in record_path(rig.bench).with_name(record_path(rig.bench).name + ".watchdog.log").read_text()
         assert abs(rig.output_now()) <= 1.0
         run = Run(rig, protocol(tmp_path, SHORT, "again.toml"), out=tmp_path / "runs", commissioned=True)
         code, _, err = run.wait()
