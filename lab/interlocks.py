@@ -18,7 +18,8 @@ from .rig import Reading
 
 ENERGISED = 200.0  # V: below this command a collapse of the monitor means nothing
 # s the output and its monitor may trail a waveform's command: the amplifier slews into the film's
-# capacitance at its current limit, and the monitor has a bandwidth of its own
+# capacitance at its current limit, and the monitor has a bandwidth of its own, which no source found
+# states for the 10/40A (an assumption, like the monitor scales: a commissioning check to add)
 MONITOR_LAG = 2e-3
 MIN_APART = 1e-4  # s: two readings closer than this are one observation
 

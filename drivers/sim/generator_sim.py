@@ -17,10 +17,11 @@ From the manuals (see ``../shared/notes/manuals.md`` for the pages):
 - a high level set below the low one (or the reverse) moves the other by 1 mV and queues an error
   (33500 guide pp.216, 324).
 - the instrument keeps its state across connections; ``*RST`` restores the defaults (50 Ω, limits
-  off, output off, no sum, modulation or inverted polarity). ``OUTP:POL INV`` inverts the waveform
-  about its offset, ``SUM:STAT ON`` adds ``SUM:AMPL`` percent of the amplitude at ``SUM:INT:FREQ``,
-  ``AM:STAT ON`` modulates the amplitude fully at ``AM:INT:FREQ`` (the 33600A settings dump lists
-  them as instrument state); FM and PM are kept as state only.
+  off, output off, no sum, modulation or inverted polarity: the 33600A settings dump lists them as
+  instrument state). How each changes the output is not in the pages found, so it is modelled
+  simply, enough that the driver's reset must undo it: ``OUTP:POL INV`` inverts the waveform about
+  its offset, ``SUM:STAT ON`` adds ``SUM:AMPL`` percent of the amplitude at ``SUM:INT:FREQ``,
+  ``AM:STAT ON`` modulates the amplitude fully at ``AM:INT:FREQ``; FM and PM are state only.
 It leaves out: the output's own rise time and filters, sweeps, and every function but DC, SIN and
 ARB; each dialect's own syntax (it parses every one).
 """

@@ -71,10 +71,11 @@ def test_each_misbehaviour_fails_its_check_and_the_rig_may_not_arm(tmp_path, fau
         assert code == 2 and f"check {sorted(failing)[0]} failed" in err
         anyway = Run(rig, protocol(tmp_path, SHORT, "anyway.toml"), out=tmp_path / "anyway")  # --uncommissioned
         code, _, err = anyway.wait()
-        assert "running uncommissioned" in err
+        assert code in (0, 1) and "running uncommissioned" in err, err  # past the gate: the run itself decides
         with open_run(anyway.file()) as f:
             assert json.loads(f.attrs["acquisition"])["uncommissioned_acknowledged"] is True
-        assert summarise(anyway.file()).status in ("completed", "aborted", "failed")
+        assert summarise(anyway.file()).status != "running"  # it ended, and said how
+        assert abs(rig.output_now()) <= 1.0
     finally:
         rig.close()
 
