@@ -23,6 +23,7 @@ from analysis.errors import InputError
 from .recorder import metadata_digests, sidecar_path
 from .repair import open_flagged_copy
 from .schema import SAMPLES
+from .swmr import open_swmr_read
 
 
 class RunFileError(InputError):
@@ -44,7 +45,7 @@ def open_run(path: str | Path, mode: str = "r") -> h5py.File:
         if mode != "r":
             raise RunFileError(f"{p}: an interrupted run file opens read-only ({first})") from None
         try:  # a writer that died in SWMR mode leaves a flag only SWMR readers accept
-            f = h5py.File(p, "r", swmr=True)
+            f = open_swmr_read(p)
         except OSError:
             try:  # a writer that died outside SWMR: read a copy with the flags cleared, as h5clear would
                 f = open_flagged_copy(p)

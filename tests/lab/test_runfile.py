@@ -77,3 +77,50 @@ def test_an_actuator_from_a_file_and_an_inactive_spot_reach_the_report(tmp_path)
         assert bench_resolved(h, f)["laser"]["surface"] == "inactive"
     rep = _lab("report", str(f), "--figure", str(tmp_path / "r.png"), cwd=tmp_path.parent.parent)
     assert rep.returncode == 0 and "max angle" in rep.stdout, rep.stderr
+
+
+WRITER_DIES = """
+import os, sys
+import h5py, numpy as np
+f = h5py.File(sys.argv[1], "w", libver="latest")
+f.attrs["schema_version"] = 1
+f.attrs["bench"] = "x" * 3000
+d = f.create_dataset("samples/time", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="f8")
+f.swmr_mode = True
+for k in range(5):
+    d.resize((1024 * (k + 1),))
+    d[-1024:] = np.arange(1024.0)
+    f.flush()
+os.kill(os.getpid(), 9)
+"""
+
+
+@pytest.mark.timeout(120, method="thread")  # a hang is in HDF5's C code, out of a signal's reach
+def test_a_flipped_bit_in_an_interrupted_file_fails_fast_instead_of_hanging(tmp_path):
+    """26.7: flips in an interrupted (SWMR) file held lab inspect's read for minutes: HDF5 retries a
+    failing metadata checksum 100 times with a growing pause. Each read is now bounded."""
+    import sys
+    import time
+
+    from lab.runfile import RunFileError
+
+    good = tmp_path / "interrupted.h5"
+    subprocess.run([sys.executable, "-c", WRITER_DIES, str(good)], timeout=60)
+    data = good.read_bytes()
+    with open_run(good) as f:  # the interrupted file itself reads
+        assert f["samples/time"].shape == (5120,)
+    slowest = 0.0
+    for i in range(0, 1400, 3):  # the superblock, the root's header and the attributes' heap
+        bad = tmp_path / "bad.h5"
+        b = bytearray(data)
+        b[i] ^= 1 << (i % 8)
+        bad.write_bytes(bytes(b))
+        t = time.perf_counter()
+        try:
+            with open_run(bad) as f:
+                dict(f.attrs)
+                f["samples/time"][()]
+        except (RunFileError, OSError, KeyError, ValueError, RuntimeError):
+            pass
+        slowest = max(slowest, time.perf_counter() - t)
+    assert slowest < 5.0, f"a read of a flipped interrupted file took {slowest:.1f} s"
