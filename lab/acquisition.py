@@ -26,6 +26,7 @@ from drivers.errors import InstrumentError
 from drivers.keyence_lkg import LaserReading, ReadingState
 from protocols.plan import Segment, render_stretch, stretches
 
+from .listeners import Listeners
 from .schema import LASER_STATE_CODES
 
 STATES = {c: ReadingState(s) for s, c in LASER_STATE_CODES.items()}
@@ -99,7 +100,7 @@ class _Stretch:
 
 
 def _process(st: _Stretch, b: Block, t: np.ndarray, cmd: np.ndarray, seg_local: np.ndarray, since: np.ndarray,
-             recorder, monitor, note, subscribers, every: int) -> None:
+             recorder, monitor, note, tell: Listeners, every: int) -> None:
     """Record a block, then run the interlocks on each of its samples (the file holds the one that stopped it)."""
     from .interlocks import MONITOR_LAG
     from .rig import Reading
@@ -119,15 +120,14 @@ def _process(st: _Stretch, b: Block, t: np.ndarray, cmd: np.ndarray, seg_local: 
         reading = Reading(LaserReading(state, float(b.displacement[k]) if state is ReadingState.VALID else None),
                           float(b.voltage[k]), float(b.current[k]))
         monitor.check(st.segs[s_loc], float(cmd[k]), reading, float(since[k]), float(cmd[max(k - lag, 0)]))
-    if subscribers:
+    if tell.listening():
         for k in range(0, t.size, every):
             sample = {name: v[k].item() for name, v in block.items()}
-            for s in subscribers:
-                s.on_sample(sample)
+            tell(lambda s, sample=sample: s.on_sample(sample))
 
 
 def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str, float | None], None],
-                sig, subscribers, clock_t0: float, prompt: Callable[[Segment], None]) -> None:
+                sig, tell: Listeners, clock_t0: float, prompt: Callable[[Segment], None]) -> None:
     """Play and sample the whole plan on the DAQ's clock (see the module's docstring).
 
     With a DAQ source each stretch is one AO waveform on the AI clock. With any other source (a
@@ -207,7 +207,7 @@ def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str
             if seen_from is not None:
                 seen_from = _seen(seen_from, b.voltage, read, rate, note, t_start, stretch)
             _process(st, b, t_start + j / rate, cmd[read:read + n], seg_local, since, recorder, monitor, note,
-                     subscribers, every)
+                     tell, every)
             read += n
             check.maybe(t_start + read / rate)
             if playing and read >= next_check:  # a generator playing a waveform: its error queue and link

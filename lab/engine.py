@@ -20,7 +20,7 @@ import signal
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable, Iterator, Protocol as TypingProtocol
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from protocols.plan import Segment
 from .acquisition import run_clocked
 from .guard import WatchdogLost
 from .interlocks import MONITOR_LAG, Interlock, InterlockMonitor
+from .listeners import Listeners, Subscriber
 from .operator import OperatorRefused
 from .recorder import Recorder, RecorderError, sidecar_path
 from .rig import Rig
@@ -61,11 +62,6 @@ class RunResult:
     peak_command: float
     safe_state_failures: list[str]
     stop_kind: str = ""  # lab/schema.py STOP_KINDS
-
-
-class Subscriber(TypingProtocol):
-    def on_sample(self, sample: dict) -> None: ...
-    def on_event(self, t: float, message: str) -> None: ...
 
 
 class _Signals:
@@ -153,7 +149,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
     stop = protocol.stop
     monitor = InterlockMonitor(stop)
     t0 = clock.now()
-    listeners = list(subscribers)
+    tell = Listeners(subscribers, recorder, lambda: clock.now() - t0)
 
     def note(message: str) -> None:
         note_at(message, None)
@@ -208,16 +204,6 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
         recorder.event(t, message)
         tell(lambda s: s.on_event(t, message))
 
-    def tell(call: Callable[[Subscriber], object]) -> None:
-        """Each subscriber, the file first: one that fails (a closed terminal, a gone pipe) is dropped
-        with an event, never the run."""
-        for s in list(listeners):
-            try:
-                call(s)
-            except Exception as exc:  # noqa: BLE001 - a display is never a reason to lose a run
-                listeners.remove(s)
-                recorder.event(clock.now() - t0, f"subscriber {type(s).__name__} dropped: {type(exc).__name__}: {exc}")
-
     stopped_on_laser = False
     try:
         rig.arm(confirmed=armed, log_path=recorder.path.with_name(recorder.path.name + ".watchdog.log"),
@@ -226,7 +212,7 @@ def run(protocol: Protocol, plan: list[Segment], rig: Rig, recorder: Recorder, *
         recorder.mark_time_zero()
         note("armed" + (f" (watchdog pid {rig.guard.pid})" if rig.guard is not None else ""))
         if rig.acquisition is not None:  # every sample on the DAQ's clock, in blocks
-            run_clocked(plan, rig, recorder, monitor, note_at, sig, subscribers, t0, ask_operator)
+            run_clocked(plan, rig, recorder, monitor, note_at, sig, tell, t0, ask_operator)
             plan = []
         t_seg = 0.0  # planned start of the segment, s from the run's start
         distance = math.nan

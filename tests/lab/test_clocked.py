@@ -398,3 +398,24 @@ def test_a_generator_error_while_it_plays_ends_the_run(tmp_path):
     res, path = execute(tmp_path, shipped("bending_ramp_continuous"), cfg=clocked("generator", visa_error_at=3.0))
     assert res.status == "failed" and res.stop_kind == "instrument_error" and "Queue overflow" in res.reason
     assert res.samples < 5500  # within a check period (1 s at 1 kS/s) of the error, not at the 51 s ramp's end
+
+
+def test_a_display_that_fails_on_the_daq_clock_is_dropped_not_the_run(tmp_path):
+    """26.6: on the clocked path a subscriber's error ended the run `failed`; it is dropped, as polled."""
+    class Gone:
+        def __init__(self):
+            self.samples = 0
+
+        def on_sample(self, s):
+            self.samples += 1
+            if self.samples == 10:
+                raise BrokenPipeError(32, "Broken pipe")
+
+        def on_event(self, t, m):
+            pass
+    gone = Gone()
+    res, path = execute(tmp_path, subscribers=(gone,))
+    assert res.status == "completed", res.reason
+    assert gone.samples == 10  # dropped at its failure, never called again
+    with h5py.File(path, "r") as f:
+        assert any(b"Gone dropped: BrokenPipeError" in m for m in f["events/message"][:])
