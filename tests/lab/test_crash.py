@@ -119,3 +119,60 @@ def test_sigterm_ends_aborted_and_safe(hardware):
     assert not gen.ch[1].output and gen.ch[1].offset == 0.0
     s = summarise(path)
     assert s.status == "aborted" and "SIGTERM" in s.reason
+
+
+FULL_DISK_HOLD = """
+[protocol]
+kind = "step_hold"
+name = "full disk hold"
+[hold]
+voltages = [1000.0, 2000.0]
+hold = 20.0
+rest = 0.0
+sample_rate = 400.0
+"""
+
+# In a user and mount namespace of its own (no privilege needed where the kernel allows user
+# namespaces): a 6 MB tmpfs as --out, filled by dd once the run's file exists, so the disk is
+# genuinely full mid-run (RLIMIT_FSIZE, by contrast, lets a new file be created).
+ON_A_SMALL_TMPFS = """
+set -u
+disk="$1"; out="$2"; shift 2
+mount -t tmpfs -o size=6m tmpfs "$disk" || exit 97
+( "$@" run "$out/hold.toml" --out "$disk" --quiet > "$out/run.out" 2> "$out/run.err"; echo $? > "$out/run.rc" ) &
+for i in $(seq 1200); do ls "$disk"/*.h5 > /dev/null 2>&1 && break; sleep 0.1; done
+sleep 1
+dd if=/dev/zero of="$disk/fill" bs=64k 2> /dev/null
+wait
+rm -f "$disk/fill"
+cp "$disk"/* "$out/"
+"""
+
+
+def _user_namespaces() -> bool:
+    try:
+        return subprocess.run(["unshare", "-Urm", "true"], capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+@pytest.mark.skipif(sys.platform != "linux" or not _user_namespaces(),
+                    reason="needs unshare and user namespaces to mount a small tmpfs")
+def test_a_genuinely_full_disk_records_the_ending_in_the_reserved_sidecar(tmp_path):
+    """26.6: on a filled tmpfs the sidecar was created empty, so `lab inspect` called the run a crash.
+    Its bytes are now reserved before arming: the ending is `failed`, a write error."""
+    from tests.support.served import lab_command
+
+    disk, out = tmp_path / "disk", tmp_path / "out"
+    disk.mkdir()
+    out.mkdir()
+    (out / "hold.toml").write_text(FULL_DISK_HOLD)
+    p = subprocess.run(["unshare", "-Urm", "bash", "-c", ON_A_SMALL_TMPFS, "-", str(disk), str(out), *lab_command()],
+                       capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr
+    assert (out / "run.rc").read_text().strip() == "1", (out / "run.err").read_text()
+    assert "No space left on device" in (out / "run.err").read_text()
+    run_file = next(out.glob("*.h5"))
+    s = summarise(run_file)
+    assert s.status == "failed" and "write error" in s.reason, (s.status, s.reason)
+    assert s.samples > 100  # the samples up to the last good flush are kept
