@@ -23,6 +23,7 @@ COMMANDS = {  # name -> (module, one-line help): `lab --help` and `lab --version
     "design": ("design_cmd", "design studies: prestretch map and parameter sweeps (Figs. 10-12)"),
     "sim": ("sim_cmd", "the simulated rig as a separate process (lab sim serve)"),
     "commission": ("commission_cmd", "measure on the rig what no manual confirms (gates lab run --arm)"),
+    "rig": ("rig_cmd", "who holds a rig's instruments; free a rig a watchdog holds (lab rig release)"),
     "runs": ("runs_cmd", "a table of every run in a folder; a specimen's history (--sample)"),
     "export": ("export_cmd", "a run's samples as CSV (attributes and units as # lines)"),
 }

@@ -153,6 +153,25 @@ def holder(path: Path) -> dict:
         return {}
 
 
+def holders(keys: list[str], lock_dir: Path | None = None) -> list[tuple[str, dict]]:
+    """Each of ``keys`` that some process holds now, with what its lock file says of the holder. A
+    free lock is probed by taking it for an instant (a run starting at that instant is refused)."""
+    probe = RigLock([], lock_dir)
+    held = []
+    for key in sorted({normalise(k) for k in keys if k}):
+        path = probe.path(key)
+        if not path.exists():
+            continue
+        fd = os.open(path, os.O_RDWR)
+        try:
+            if _lock_fd(fd):
+                continue  # free (closing the descriptor releases the instant's lock)
+            held.append((key, holder(path)))
+        finally:
+            os.close(fd)
+    return held
+
+
 class RigLock:
     """Hold exclusive locks on ``keys`` until :meth:`release` (or the process ends)."""
 

@@ -15,8 +15,8 @@ a stopped or hung process still holds its instruments, and must never resume com
 then applies the safe state on a fresh connection (generator: output off and 0 V; DAQ: 0 V on the
 AO line) without waiting for the run's exit (it is reaped after), retrying with back-off
 for ``window`` seconds and then every :data:`SLOW_RETRY` seconds until it is confirmed: it never
-gives up while it holds a dead run's rig, unless a person releases it (SIGTERM to its pid,
-which its log names). Everything it does goes, with times, to the log file beside the run file
+gives up while it holds a dead run's rig, unless a person releases it (``lab rig release``: SIGTERM
+to its pid, which its log names). Everything it does goes, with times, to the log file beside the run file
 (``<run>.watchdog.log``).
 """
 
@@ -89,7 +89,7 @@ def make_safe(safe: Callable[[], list[str]], log: Log, window: float, first_dela
         if not patient and time.monotonic() + delay > t0 + window:
             patient = True
             log(f"still not safe after {window:g} s: retrying every {slow:g} s until it is, holding the rig "
-                f"(SIGTERM to pid {os.getpid()} stops this)")
+                f"(lab rig release, or SIGTERM to pid {os.getpid()}, stops this)")
         time.sleep(slow if patient else delay)
         delay = min(2 * delay, 0.2)
 
