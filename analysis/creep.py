@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .held import settled
+
 
 @dataclass(frozen=True)
 class HoldCreep:
@@ -20,14 +22,16 @@ class HoldCreep:
 
 
 def hold_creep(time, value, segment, level_of_segment: dict[int, float], settle: float = 0.2,
-               min_points: int = 5) -> list[HoldCreep]:
+               min_points: int = 5, command=None) -> list[HoldCreep]:
     """Per hold segment: a least-squares line through the valid readings after the first ``settle``
-    fraction of the hold (the step response, not creep). Units follow ``value`` (m or rad)."""
+    fraction of the hold (the step response, not creep). Units follow ``value`` (m or rad). With
+    ``command`` (V), readings where it is not the level (a finite piece's dips) are left out, and each
+    stretch between dips loses its first ``settle`` too (:mod:`analysis.held`)."""
     t, x, seg = (np.asarray(v) for v in (time, value, segment))
     out = []
     for k, level in sorted(level_of_segment.items()):
         idx = np.flatnonzero(seg == k)
-        idx = idx[int(idx.size * settle):]
+        idx = idx[int(idx.size * settle):] if command is None else settled(idx, command, level, settle)
         idx = idx[np.isfinite(x[idx])]
         if idx.size < min_points:
             continue

@@ -17,6 +17,7 @@ import numpy as np
 from scipy import optimize, stats
 
 from .errors import InputError
+from .held import held_value, settled
 from .actuator import Actuator, ActuatorError
 from .curve import analyse, intact_angles
 
@@ -235,16 +236,20 @@ def _profile_intervals(resid, x_best, lo, hi, sig_log, chi2_min, only: int | Non
 def level_means(command, angle, segment, settle_fraction: float = 0.5,
                 min_samples: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per level of a staircase: (voltage, mean angle, σ of the mean) from the settled part of each
-    level (its last ``1 - settle_fraction``), where at least ``min_samples`` valid angles exist."""
+    level (its last ``1 - settle_fraction``; of each stretch where pieces dip, :mod:`analysis.held`),
+    where at least ``min_samples`` valid angles exist."""
     cmd, th, seg = (np.asarray(x) for x in (command, angle, segment))
     V, m, e = [], [], []
     for k in np.unique(seg):
         idx = np.flatnonzero(seg == k)
-        idx = idx[int(len(idx) * settle_fraction):]
-        vals = th[idx][np.isfinite(th[idx])]
-        if vals.size < min_samples or not np.all(cmd[idx] == cmd[idx][0]):
+        level = held_value(cmd[idx])
+        if level is None:
             continue
-        V.append(float(cmd[idx][0]))
+        idx = settled(idx, cmd, level, settle_fraction)
+        vals = th[idx][np.isfinite(th[idx])]
+        if vals.size < min_samples:
+            continue
+        V.append(level)
         m.append(float(np.mean(vals)))
         e.append(float(np.std(vals, ddof=1) / math.sqrt(vals.size)))
     return np.array(V), np.array(m), np.array(e)

@@ -14,6 +14,7 @@ import h5py
 import numpy as np
 
 from analysis.actuator import ActuatorError, actuator_from_mapping
+from analysis.held import held_value, settled
 
 from .runfile import RunFileError, bench_resolved, ending, open_run, read_samples, segments
 
@@ -25,7 +26,8 @@ def levels_of(segs) -> bool:
 
 def measurement_points(path: str | Path, settle_fraction: float = 0.5):
     """(Readings, prior actuator) of a bending run, in measurement space: per level of a staircase the
-    mean raw laser reading of its settled part (its last ``1 - settle_fraction``), with σ from the
+    mean raw laser reading of its settled part (its last ``1 - settle_fraction``; where a source's
+    finite pieces dip to 0 V, of each stretch between the dips: :mod:`analysis.held`), with σ from the
     run's pooled within-level scatter over √n (and, on a DAQ, the analog channel's quantisation);
     per sample on a continuous ramp. Each point carries its laser position, whose nominal distance and
     1σ come from the run file's plan. Collapsed samples and the level that broke down are left out."""
@@ -75,11 +77,14 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
     if levels:
         for k in np.unique(seg):
             idx = np.flatnonzero(seg == k)
-            idx = idx[int(len(idx) * settle_fraction):]
-            vals = disp[idx][ok[idx]]
-            if vals.size < 3 or not np.all(cmd[idx] == cmd[idx][0]):
+            level = held_value(cmd[idx])
+            if level is None:
                 continue
-            V.append(float(cmd[idx][0]))
+            idx = settled(idx, cmd, level, settle_fraction)  # a finite piece's dips and recoveries left out
+            vals = disp[idx][ok[idx]]
+            if vals.size < 3:
+                continue
+            V.append(level)
             R.append(float(np.mean(vals)))
             N.append(vals.size)
             P.append(pos(int(k)))

@@ -80,7 +80,7 @@ def _report(args: argparse.Namespace, extra: dict) -> int:
         if np.any(np.isfinite(s["laser_distance"])):
             _, series, _ = run_angles(args.file)
             value, unit, scale, what = series.angle, "°", 180.0 / np.pi, "angle"
-        creep = hold_creep(s["time"], value, s["segment"], levels)
+        creep = hold_creep(s["time"], value, s["segment"], levels, command=s["voltage_command"])
         extra["creep"] = [dict(c.__dict__, quantity=what, units={"level": "V", "rate": ("m" if what == "displacement"
                                                                                          else "rad") + "/s"})
                           for c in creep]

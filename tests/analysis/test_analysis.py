@@ -114,6 +114,25 @@ def test_level_means():
     assert list(V) == [0.0, 1000.0, 2000.0] and m[1] == pytest.approx(0.1 + 0.5e-4 * 10 / 9, rel=1e-2)
 
 
+def test_a_level_played_as_pieces_is_settled_stretch_by_stretch():
+    """A piece's dip (and the film's recovery after it) is no reading at the level; a waveform is no level."""
+    from analysis.creep import hold_creep
+    from analysis.held import held_value, settled
+
+    cmd = np.full(100, 3000.0)
+    cmd[40:43] = [1500.0, 0.0, 1500.0]  # a dip between two pieces
+    ang = np.where(cmd == 3000.0, 0.3, 0.0)
+    ang[43:50] = 0.1  # recovering
+    idx = settled(np.arange(100), cmd, 3000.0, 0.5)
+    assert list(idx) == list(range(20, 40)) + list(range(71, 100))
+    V, m, _ = level_means(cmd, ang, np.zeros(100, int))
+    assert list(V) == [3000.0] and m[0] == pytest.approx(0.3)
+    assert held_value(np.linspace(0.0, 1.0, 50)) is None  # a ramp: no level
+    t = np.arange(100.0)
+    c, = hold_creep(t, ang + 1e-3 * t, np.zeros(100, int), {0: 3000.0}, command=cmd)
+    assert c.rate == pytest.approx(1e-3) and c.n_points == 100 - 3 - 8 - 11
+
+
 def _coverage(n: int, profile: bool, seed: int) -> np.ndarray:
     truth = CONSISTENT
     V = np.arange(250.0, 5500.0, 250.0)

@@ -69,3 +69,47 @@ def test_a_hardware_waveform_longer_than_max_unattended_is_refused_before_arming
         validate(proto, hw.limits)
     longer = dataclasses.replace(hw, source={**hw.source, "max_unattended": 600.0})
     validate(proto, longer.limits)  # accepted when the bench says it may run that long unattended
+
+
+PIECED_RAMP = """
+[protocol]
+kind = "bending_ramp"
+name = "levels longer than a piece"
+[ramp]
+mode = "staircase"
+start_voltage = 1000.0
+stop_voltage = 4000.0
+step = 1000.0
+dwell = 6.0
+samples_per_step = 120
+[[laser_positions]]
+from_voltage = 0.0
+distance = 0.045
+"""
+
+
+def test_readings_in_the_pieces_dips_are_left_out_and_every_level_is_kept(tmp_path):
+    """Levels of 6 s played as 2 s pieces dip to 0 V twice each; the fit's points leave the dips and
+    their recovery out (each stretch settled on its own) and agree with the same run without pieces."""
+    from lab import api
+    from lab.analysis_io import measurement_points
+    from lab.runfile import open_run, read_samples
+
+    proto = tmp_path / "ramp.toml"
+    proto.write_text(PIECED_RAMP)
+    text = (BENCHES / "simulated.toml").read_text()
+    assert "[source]\n" in text
+    pieced = tmp_path / "pieced.toml"
+    pieced.write_text(text.replace("[source]\n", "[source]\nmax_unattended = 2.0\n", 1))
+    api.run(proto, bench=pieced, out=tmp_path / "pieces")
+    api.run(proto, out=tmp_path / "plain")
+    with_pieces, plain = (next((tmp_path / d).glob("*.h5")) for d in ("pieces", "plain"))
+    with open_run(with_pieces) as f:
+        cmd, seg = read_samples(f)["voltage_command"], read_samples(f)["segment"]
+    dipped = [k for k in np.unique(seg) if len(np.unique(cmd[seg == k])) > 1]
+    assert len(dipped) >= 4, "the pieces' dips are in the file's commands"
+    got, _ = measurement_points(with_pieces)
+    want, _ = measurement_points(plain)
+    assert np.array_equal(got.volts, want.volts) and got.volts.size == 5  # 0 V and the four levels
+    sigma = np.hypot(got.sigma, want.sigma)
+    assert np.all(np.abs(got.reading - want.reading) < 4 * sigma), (got.reading - want.reading) / sigma
