@@ -18,7 +18,7 @@ from drivers.trek import TrekSpec
 from protocols.plan import ARB_MAX_POINTS, plan_samples, stretches
 from lab.preflight import BenchLimits
 
-from .bench_model import Bench, fixed_gain, problems, with_default_kinds
+from .bench_model import DEFAULT_MAX_UNATTENDED, Bench, fixed_gain, problems, with_default_kinds
 
 BENCHES = Path(__file__).parent / "benches"
 DEFAULT_BENCH = BENCHES / "simulated.toml"
@@ -108,6 +108,8 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     spec = TrekSpec(gain=a.gain, polarity=a.polarity, max_output=a.max_output, voltage_monitor=a.voltage_monitor,
                     current_monitor=a.current_monitor)
     src = m.source.model_dump()
+    if hw and src["kind"] == "generator" and src.get("max_unattended") is None:
+        src["max_unattended"] = DEFAULT_MAX_UNATTENDED  # a dead host never leaves a level on for long
     if "range" in src:
         src["range"] = [float(x) for x in src["range"]]
     found += m.source.problems(a, hw)

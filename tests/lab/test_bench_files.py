@@ -230,3 +230,19 @@ def test_a_hardware_bench_without_monitors_needs_an_explicit_acknowledgement(tmp
     with pytest.raises(SafetyError, match="(?s)monitors.*wrong gain.*--unmonitored"):
         api.run("gripper_holds", bench=BENCHES / "example_hardware.toml", out=tmp_path, arm=True)
     assert not list(tmp_path.glob("*.h5"))
+
+
+def test_a_hardware_generator_plays_finite_pieces_unless_the_bench_bounds_them_otherwise():
+    """26.1: without an enable line, a hardware bench that says nothing gets the default bound, so a
+    dead host (run and watchdog killed together) costs at most one piece; a simulated bench opts in."""
+    from lab.bench_model import DEFAULT_MAX_UNATTENDED
+
+    text = (BENCHES / "example_hardware.toml").read_text()
+    said = bench_from_toml(text, "hw.toml")
+    assert said.source["max_unattended"] == said.limits.max_unattended == 5.0
+    silent = bench_from_toml(text.replace("max_unattended = 5.0", "# unset"), "hw.toml")
+    assert silent.source["max_unattended"] == silent.limits.max_unattended == DEFAULT_MAX_UNATTENDED
+    longer = bench_from_toml(text.replace("max_unattended = 5.0", "max_unattended = 60.0"), "hw.toml")
+    assert longer.limits.max_unattended == 60.0
+    simulated = bench_from_toml((BENCHES / "simulated.toml").read_text(), "sim.toml")
+    assert simulated.source.get("max_unattended") is None

@@ -42,11 +42,30 @@ def hardware(tmp_path):
     proto = tmp_path / "hold.toml"
     proto.write_text(HOLD)
     yield gen, bench, proto, tmp_path / "out"
+    for p in STARTED:  # a test that failed half-way leaves neither its run nor a watchdog holding the rig
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+        subprocess.run(["pkill", "-TERM", "-f", f'"run_pid": {p.pid},'], capture_output=True)
+    STARTED.clear()
     laser.close()
     gen.close()
 
 
+STARTED: list[subprocess.Popen] = []
+
+
+def energised(gen: GeneratorSimulator, volts: float) -> bool:
+    """The generator's true output at ``volts`` (a DC level or a finite piece's flat top)."""
+    return gen.ch[1].output and abs(gen.output_voltage(gen.clock()) - volts) < 1e-3
+
+
 def start(bench: Path, proto: Path, out: Path, *extra: str) -> subprocess.Popen:
+    STARTED.append(p := _popen(bench, proto, out, *extra))
+    return p
+
+
+def _popen(bench: Path, proto: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "lab.cli", "run", str(proto), "--bench", str(bench), "--out",
                              str(out), "--quiet", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             stdin=subprocess.DEVNULL, cwd=Path(__file__).resolve().parents[2])
@@ -89,7 +108,7 @@ def test_kill_9_loses_at_most_one_flush_and_the_watchdog_makes_it_safe(hardware)
     gen, bench, proto, out = hardware
     p = start(bench, proto, out, "--arm", "--unmonitored", "--uncommissioned")
     path = wait_for_samples(out, 60)  # 1 s of baseline and 2 kV
-    assert wait_until(lambda: gen.ch[1].output and gen.ch[1].offset == pytest.approx(2.0))
+    assert wait_until(lambda: energised(gen, 2.0))
     time.sleep(1.3)
     with open_run(path) as f:
         started = f["status/time_zero"][()].decode()

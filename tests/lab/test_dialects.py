@@ -16,7 +16,8 @@ def rig_33220a(tmp_path):
     gen = GeneratorSimulator(idn="Agilent Technologies,33220A,SIMX,2.0")
     laser = KeyenceSimulator(lambda: (1e-3, 1e-3))
     bench = tmp_path / "bench.toml"
-    bench.write_text(simulators_as_hardware(gen, laser, "a 33220A seen as hardware"))
+    text = simulators_as_hardware(gen, laser, "a 33220A seen as hardware")  # a waveform's bound raised: the
+    bench.write_text(text.replace("[source]\n", "[source]\nmax_unattended = 60.0\n"))  # refusal is the dialect's
     yield gen, bench, tmp_path / "out"
     laser.close()
     gen.close()
