@@ -152,10 +152,11 @@ rest = 1.0
 sample_rate = 10.0
 """
     # traced from the 20000th sample (tracing slows every allocation several-fold): what was allocated
-    # after it and is still held at the 35000th is the growth, 15000 samples' worth
+    # after it and is still held at the 26000th is the growth, 6000 samples' worth (a leak of 67 bytes a
+    # sample, 2.4 MB an hour at 10 S/s, fails it)
     mem = []
     sub = At(20000, lambda: (tracemalloc.start(), mem.append(tracemalloc.get_traced_memory()[0])))
-    sub2 = At(35000, lambda: mem.append(tracemalloc.get_traced_memory()[0]))
+    sub2 = At(26000, lambda: (mem.append(tracemalloc.get_traced_memory()[0]), tracemalloc.stop()))
 
     class Both:
         def on_sample(self, s):
@@ -170,7 +171,8 @@ sample_rate = 10.0
     s = read_samples(h5py.File(path, "r"))
     assert s["time"].size == 20 + 36000 + 10
     assert np.all(np.diff(s["time"]) > 0)
-    assert len(mem) == 2 and mem[1] - mem[0] < 1e6, f"memory grew by {(mem[1] - mem[0]) / 1e6:.1f} MB over 15000 samples"
+    assert len(mem) == 2 and mem[1] - mem[0] < 6000 * 67, \
+        f"memory grew by {(mem[1] - mem[0]) / 1e6:.2f} MB over 6000 samples"
 
 
 # ---------- limits ----------
