@@ -188,8 +188,10 @@ class Trajectory:
     stiff_steps: int = 0  # of the steps, those taken by Rodas5 once the system proved stiff
 
 
-def masses(a) -> tuple[float, float]:
+def masses(a, length: float | None = None) -> tuple[float, float]:
     """(actuator mass, kg; its inertia about the clamp for the constant-curvature bend, without cap, kg m²).
+    ``length``: the rest length La of the tier asking (a Gent film's differs from the neo-Hookean
+    one, which is the default).
 
     Clamped at one end, a point at arc length s moves s²θ/(2La) across: ∫ s⁴/(4La²) dm = m La²/20.
     Standing on both end caps (the crawler) a point at s from the middle moves La θ (1/8 − s²/(2La²))
@@ -200,7 +202,7 @@ def masses(a) -> tuple[float, float]:
     D = 2.0 * a.spring_outer_radius - a.wire_diameter
     m_spring = RHO_STEEL * math.pi * a.wire_diameter ** 2 / 4.0 * a.coils * math.pi * D
     m_film = RHO_VHB * 2.0 * a.L1 * a.L2 * a.film_thickness * a.S0  # both halves, every layer (reference volume)
-    La = analyse(a).length
+    La = analyse(a).length if length is None else length
     m = m_spring + m_film
     return m, m * La * La / 20.0
 
@@ -211,7 +213,7 @@ def _params(a, v: Viscoelastic, material: str, layers: str = "uniform") -> tuple
     Jm = gent_limit(a) if material == "gent" else NEO_HOOKEAN_JM
     res = analyse(a, (), material, layers)
     La = analyse(a, (), material).length
-    m, I_act = masses(a)
+    m, I_act = masses(a, La)  # the inertia of this material's rest state, not the neo-Hookean one
     if v.support == "feet":
         I = v.inertia * I_act * 20.0 / 120.0  # see masses: on its feet only the arch moves (m La²/120)
     else:

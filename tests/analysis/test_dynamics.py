@@ -17,10 +17,12 @@ from lab.config import BENCHES, bench_from_toml
 CRAWLER = bench_from_toml((BENCHES / "crawler.toml").read_text()).actuator
 
 
-def _reference(a, v: Viscoelastic, t, vpp, freq):
+def _reference(a, v: Viscoelastic, t, vpp, freq, Jm: float | None = None):
     """The equations of docs/model.md written out again in numpy, integrated by SciPy's Radau at
-    rtol 1e-12: direct λ form (no increment rewriting), masses from the geometry."""
-    res = analyse(a)
+    rtol 1e-12: direct λ form (no increment rewriting), masses from the geometry. ``Jm``: a Gent
+    film (docs/model.md tier 2: the film's stress gains G; the branches stay neo-Hookean), its rest
+    state and length La from tier 2 (held to its own 60-digit reference elsewhere)."""
+    res = analyse(a) if Jm is None else analyse(a, (), "gent")
     l1, l2, S0, S1 = res.lambda_1i, a.prestretch_circ, a.S0, a.S1
     ak, aB, lf = a.alpha_k, a.alpha_B, a.lambda_free
     betas, taus = np.array(v.modulus_ratio), np.array(v.relaxation_time)
@@ -34,7 +36,8 @@ def _reference(a, v: Viscoelastic, t, vpp, freq):
         lam, w, xi = y[0], y[1], y[2:]
         V = 0.5 * vpp * (1 - math.cos(2 * math.pi * freq * tt))
         q = (V / a.voltage_scale) ** 2 * l2**2 * S1
-        f = (lam - l2**-2 * lam**-3) * S0 + ak / 2 * (lam + l1 - 2 * lf) + aB * (lam - l1)
+        G = 1.0 if Jm is None else Jm / (Jm - (lam**2 + l2**2 + lam**-2 * l2**-2 - 3))
+        f = G * (lam - l2**-2 * lam**-3) * S0 + ak / 2 * (lam + l1 - 2 * lf) + aB * (lam - l1)
         le = lam / xi
         h = np.sum(S0 * betas * (le - le**-3) / xi)
         return np.concatenate([[w, -C / M * (f + h - q * lam)], xi * (le**2 - le**-2) / (4 * taus)])
@@ -51,6 +54,20 @@ def test_against_a_tightly_toleranced_independent_integrator():
     ref = _reference(CRAWLER, v, t, 6000.0, 20.0)
     assert math.isnan(got.failure_time)
     assert np.max(np.abs(got.angle - ref)) < 1e-8  # rad, the issue's reference tolerance
+
+
+@pytest.mark.parametrize("Jm", [40.0, 120.0])
+def test_a_gent_film_moves_with_the_inertia_of_its_own_rest_length(Jm):
+    """28.2: tier 4 with a Gent film took its inertia from the neo-Hookean rest length (M 12.6 % too
+    large at Jm = 40): near the 20 Hz resonance the peak angle was 1.55 rad off."""
+    a = CRAWLER.with_(gent_limit=Jm)
+    assert analyse(a, (), "gent").length != pytest.approx(analyse(a).length, rel=1e-3)  # the case bites
+    v = Viscoelastic()
+    t = np.linspace(0, 0.15, 151)  # three drive cycles, before the stiffer film's failure at Jm = 40
+    got = simulate(a, v, t, ("sine", 6000.0, 20.0), material="gent", rtol=1e-10)
+    ref = _reference(a, v, t, 6000.0, 20.0, Jm=Jm)
+    assert np.all(np.isfinite(got.angle)) and np.max(np.abs(ref)) > 0.5  # rad: well into the motion
+    assert np.max(np.abs(got.angle - ref)) < 1e-8
 
 
 def _massless_error(T: float, tau: float) -> float:
