@@ -60,8 +60,8 @@ class GeneratorSource(Table):
     visa_library: Name = "@py"  # pyvisa backend: "@py" (pyvisa-py), "@ivi" (NI-VISA, Keysight IO), or a path
     # s: the longest the output may stay energised if the host dies. Every level is played as finite
     # pieces of this length that end at 0 V (re-armed by the run), and on a hardware bench no waveform
-    # may last longer. A hardware bench that does not set it gets DEFAULT_MAX_UNATTENDED; a simulated
-    # one plays pieces only if it sets it
+    # may last longer. A hardware bench that does not set it, and has no [enable] line, gets
+    # DEFAULT_MAX_UNATTENDED; a simulated one plays pieces only if it sets it
     max_unattended: Annotated[float, Field(ge=0.5, le=600.0, allow_inf_nan=False)] | None = None
     arb_max_points: ClassVar[int | None] = ARB_MAX_POINTS  # one arbitrary waveform's memory
 
@@ -106,6 +106,27 @@ class DaqSource(Table):
 
     def lock_keys(self) -> list[str]:
         return [f"daq:{self.device}/{self.channel}"] if self.device else []
+
+
+class EnableLine(Table):
+    """The amplifier's HV enable input, driven by a DAQ digital output under the device's hardware
+    watchdog (drivers.enable_line): high only while the run pets the timer, so a dead, frozen or
+    unpowered host disables HV within ``hardware_watchdog`` s. On a simulated bench the simulated
+    amplifier has the same input."""
+
+    kind: Literal["daq"] = "daq"
+    device: Name | None = None  # NI-DAQmx device of the line (needed on hardware)
+    line: Annotated[str, Field(pattern=r"^port\d+/line\d+$")] = "port0/line0"
+    hardware_watchdog: Annotated[float, Field(ge=2.5 * HEARTBEAT_GAP, le=100.0)] = 0.5  # s
+    chassis: Name | None = None  # a CompactDAQ's chassis (the watchdog's device); `device` is the DO module
+
+    def problems(self, hardware: bool) -> list[str]:
+        if hardware and self.device is None:
+            return ["enable.device: the NI-DAQmx device of the enable line (e.g. \"Dev1\") is needed on hardware"]
+        return []
+
+    def lock_keys(self) -> list[str]:
+        return [f"daq:{self.device}/{self.line}"] if self.device else []
 
 
 class Laser(Table):
@@ -257,6 +278,7 @@ class Bench(Table):
     monitors: Annotated[Union[NoMonitors, SimulatedMonitors, NidaqmxMonitors, ScpiMonitors],
                         Field(discriminator="kind")] = NoMonitors(kind="none")
     acquisition: DaqAcquisition | None = None
+    enable: EnableLine | None = None
     specimen: Specimen = Specimen()
     meta: Meta = Meta()
     actuator: dict[str, Any]  # analysis.actuator validates it (its own keys, ranges, consistency)

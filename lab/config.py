@@ -48,6 +48,7 @@ class BenchConfig:
     acquisition: dict[str, Any] | None = None  # [acquisition]: hardware-clocked sampling (None: polled)
     specimen: dict[str, Any] = field(default_factory=dict)  # [specimen]: what was measured on the actuator
     meta: dict[str, Any] = field(default_factory=dict)  # [meta]: sample, operator, note, tags
+    enable: dict[str, Any] | None = None  # [enable]: the amplifier's HV enable line (None: the bench has none)
 
     def samples(self, plan) -> int:
         """How many samples a run of ``plan`` records on this bench (DAQ clock, or the plan's polls)."""
@@ -108,8 +109,16 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     spec = TrekSpec(gain=a.gain, polarity=a.polarity, max_output=a.max_output, voltage_monitor=a.voltage_monitor,
                     current_monitor=a.current_monitor)
     src = m.source.model_dump()
-    if hw and src["kind"] == "generator" and src.get("max_unattended") is None:
-        src["max_unattended"] = DEFAULT_MAX_UNATTENDED  # a dead host never leaves a level on for long
+    if hw and src["kind"] == "generator" and src.get("max_unattended") is None and m.enable is None:
+        src["max_unattended"] = DEFAULT_MAX_UNATTENDED  # without an enable line, a dead host costs one piece
+    enable = m.enable.model_dump() if m.enable is not None else None
+    if m.enable is not None:
+        found += m.enable.problems(hw)
+        timer = src.get("chassis") or src.get("device")
+        if src["kind"] == "daq" and src.get("hardware_watchdog") is not None and timer == (m.enable.chassis
+                                                                                          or m.enable.device):
+            found.append(f"enable: {timer} has one watchdog timer, and source.hardware_watchdog takes it: with an "
+                         "enable line, leave source.hardware_watchdog out")
     if "range" in src:
         src["range"] = [float(x) for x in src["range"]]
     found += m.source.problems(a, hw)
@@ -127,7 +136,8 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
         for key in ("range", "laser_valid"):
             acq[key] = [float(x) for x in acq[key]]
     locks = tuple(k for k in [laser.get("port") or ""] + m.source.lock_keys() + m.monitors.lock_keys()
-                  + (m.acquisition.lock_keys() if m.acquisition else []) if k)
+                  + (m.acquisition.lock_keys() if m.acquisition else [])
+                  + (m.enable.lock_keys() if m.enable else []) if k)
     if hw and m.sim is not None:
         found.append("[sim]: simulated physics on a hardware bench (remove the table)")
     if hw and "clock" in doc.get("bench", {}) and m.bench.clock != "real":
@@ -162,7 +172,7 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     return BenchConfig(name=m.bench.name, kind=m.bench.kind, clock=m.bench.clock if not hw else "real",
                        amplifier=spec, limit_voltage=a.limit_voltage, source=src, laser=laser,
                        monitors=monitors, actuator=actuator, sim=sim, faults=faults, text=text, path=source,
-                       arb_max_points=m.source.arb_max_points, instruments=locks, acquisition=acq,
+                       arb_max_points=m.source.arb_max_points, instruments=locks, acquisition=acq, enable=enable,
                        specimen=m.specimen.model_dump(), meta=m.meta.model_dump())
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from drivers.clock import Clock, RealClock, VirtualClock
 from drivers.daq import NidaqmxBackend
 from drivers.daq_source import NidaqmxMonitors
+from drivers.enable_line import EnableLine, NidaqmxEnable
 from drivers.errors import InstrumentError, InstrumentLost, SafetyError
 from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
 from drivers.scpi_meter import ScpiMonitors
@@ -73,6 +74,7 @@ class Rig:
         self.guard: Guard | None = None
         self.lock: RigLock | None = None
         self.source: Source | None = None
+        self.enable: EnableLine | None = None  # the amplifier's HV enable (drivers.enable_line), where wired
         self.armed = False
         if cfg.kind == "simulated":
             from drivers.sim.bench import SimulatedBench  # simulators only for a simulated bench
@@ -103,6 +105,7 @@ class Rig:
             self.source = open_source(cfg, self.sim, self.clock)
             if self.lock is not None and (unit := identity_key(self.source.identity)):
                 self.lock.add(unit)  # the same unit on another address (VXI-11, HiSLIP, USB) is refused
+            self.enable = self._open_enable(cfg) if cfg.enable else None  # low until armed
             self.acquisition = self._open_acquisition(cfg) if cfg.acquisition else None
             self.laser = KeyenceLKG(open_port(port, cfg.laser["baud"], parity=cfg.laser.get("parity", "none"),
                                               stopbits=cfg.laser.get("stopbits", 1)), unit=cfg.laser["unit"],
@@ -110,6 +113,12 @@ class Rig:
         except BaseException:
             self.close()
             raise
+
+    def _open_enable(self, cfg: BenchConfig) -> EnableLine:
+        e = cfg.enable
+        if self.sim is not None:
+            return self.sim.add_enable_line(e["hardware_watchdog"])
+        return NidaqmxEnable(e["device"], e["line"], e["hardware_watchdog"], e.get("chassis"))
 
     def _open_acquisition(self, cfg: BenchConfig) -> ClockedAcquisition:
         """The clocked AO + AI tasks of ``[acquisition]`` (the DAQ source's device and line)."""
@@ -179,6 +188,8 @@ class Rig:
             self.guard.alive(grace)
         if self.source is not None:
             self.source.pet()
+        if self.enable is not None:
+            self.enable.pet()
 
     def next_deadline(self) -> float | None:
         """Clock time by which the run must tick again for the source (a piece to re-arm), or None."""
@@ -204,10 +215,14 @@ class Rig:
         if self.cfg.kind == "hardware" and not confirmed:
             raise SafetyError("real hardware is energised only after an explicit arming step (--arm)")
         if self.cfg.kind == "hardware":
-            self.guard = Guard(self.source.watchdog_spec(), log_path, pass_fds=self.lock.fds if self.lock else (),
-                               ending_path=ending_path)
+            spec = self.source.watchdog_spec()
+            if self.enable is not None:  # the watchdog disables HV too, on a fresh task
+                spec = {**spec, "enable": {"device": self.cfg.enable["device"], "line": self.cfg.enable["line"]}}
+            self.guard = Guard(spec, log_path, pass_fds=self.lock.fds if self.lock else (), ending_path=ending_path)
         self.heartbeat(COMMAND_GRACE)
         self.source.prepare(*self.amplifier.source_range)
+        if self.enable is not None:  # the source at 0 V first: enabling HV then energises nothing
+            self.enable.arm()
         self.armed = True
 
     def _require_armed(self, grace: float = COMMAND_GRACE) -> None:
@@ -294,6 +309,11 @@ class Rig:
         if self.guard is not None:  # a slow safe state (a reconnect) must not look like a hung run
             self.guard.alive(SAFE_STATE_GRACE)
         failed = self.acquisition.safe_state() if self.acquisition is not None else []  # its tasks first
+        if self.enable is not None:  # HV off first: it needs no instrument but the DAQ to answer
+            try:
+                failed += self.enable.disable()
+            except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise
+                failed.append(f"HV enable: {exc}")
         try:
             failed += self.source.safe_state() if self.source is not None else ["no source was opened"]
         except Exception as exc:  # noqa: BLE001 - the safe state reports, it does not raise
@@ -305,8 +325,8 @@ class Rig:
 
     def close(self) -> None:
         acq = getattr(self, "acquisition", None)
-        for closer in (getattr(getattr(self, "laser", None), "port", None), acq.backend if acq else None, self.source,
-                       getattr(self, "monitor_inputs", None), self.sim):
+        for closer in (getattr(self, "enable", None), getattr(getattr(self, "laser", None), "port", None),
+                       acq.backend if acq else None, self.source, getattr(self, "monitor_inputs", None), self.sim):
             try:
                 if closer is not None:
                     closer.close()

@@ -24,7 +24,7 @@ UNITS = {
     "amplifier.gain": "V/V", "amplifier.max_output": "V", "amplifier.dc_current": "A", "amplifier.peak_current": "A",
     "amplifier.rms_current": "A", "amplifier.slew_rate": "V/s", "amplifier.input_range": "V",
     "amplifier.voltage_monitor": "V/V (output per monitor volt)", "amplifier.current_monitor": "A/V",
-    "limit_voltage": "V", "source.range": "V", "source.hardware_watchdog": "s", "laser.unit": "m",
+    "limit_voltage": "V", "source.range": "V", "source.hardware_watchdog": "s", "enable.hardware_watchdog": "s", "laser.unit": "m",
     "laser.full_scale": "m", "laser.baud": "bit/s", "monitors.range": "V", "sim.lag_time": "s",
     "acquisition.rate": "S/s", "acquisition.range": "V", "acquisition.laser_scale": "m/V",
     "acquisition.laser_offset": "m", "acquisition.laser_valid": "V", "acquisition.block": "s", "acquisition.serial_check": "s",
@@ -49,6 +49,7 @@ def resolved_bench(cfg: BenchConfig) -> dict:
     return {"name": cfg.name, "kind": cfg.kind, "clock": cfg.clock, "amplifier": asdict(cfg.amplifier),
             "limit_voltage": cfg.limit_voltage, "source": dict(cfg.source), "laser": dict(cfg.laser),
             "monitors": dict(cfg.monitors), "specimen": dict(cfg.specimen), "acquisition": dict(cfg.acquisition) if cfg.acquisition else None,
+            "enable": dict(cfg.enable) if cfg.enable else None,
             "sim": ({k: v for k, v in cfg.sim.items() if k != "truth_actuator"}
                     if cfg.kind == "simulated" else None),
             "faults": asdict(cfg.faults) if cfg.kind == "simulated" else None, "actuator": act, "units": UNITS}

@@ -117,6 +117,15 @@ def _reap_run(run_pid: int, log: Log) -> None:
         log(f"run process {run_pid} has not exited 1 s after SIGKILL")
 
 
+def _with_enable(safe: Callable[[], list[str]], enable: dict) -> Callable[[], list[str]]:
+    """The safe state with the HV enable line driven low on a fresh task before the source's."""
+    from drivers.enable_line import NidaqmxEnable  # inside the isolated interpreter, after start-up
+
+    def both() -> list[str]:
+        return NidaqmxEnable.fresh_disable(enable["device"], enable["line"]) + safe()
+    return both
+
+
 def _hold_locks(fds: list[int], log: Log) -> None:
     """Say in each inherited lock file that this watchdog now holds the rig (a refused run names it)."""
     from lab.locks import claim  # inside the isolated interpreter, after start-up
@@ -174,6 +183,8 @@ def main(argv: list[str]) -> int:
         from lab.sources import KINDS  # after start-up, inside the isolated interpreter
 
         test, safe = KINDS[spec["source"]["kind"]].fresh_safe(spec["source"])
+        if (enable := spec["source"].get("enable")) is not None:  # HV disabled first, then the source
+            safe = _with_enable(safe, enable)
         test()
     except Exception as exc:  # noqa: BLE001 - the run refuses to arm, and says why
         log(f"not started: {type(exc).__name__}: {exc}")  # before saying so: the run ends us on hearing it

@@ -126,6 +126,7 @@ class SimulatedBench:
         self.generator = GeneratorSimulator(clock=self.clock.now, faults=f)
         self.generator.before_change = self.advance
         self.sampler = None  # a clocked DAQ (drivers.sim.daq_sim.SimulatedDaq): sampled at its clock edges
+        self.enable = None  # the amplifier's HV enable line (drivers.sim.enable_sim), where the bench has one
         self.laser = KeyenceSimulator(self._laser_values, baud=settings.laser_baud, clock=self.clock.now,
                                       faults=f, full_scale=settings.laser_full_scale, seed=settings.seed,
                                       transport=settings.laser_transport)
@@ -200,6 +201,8 @@ class SimulatedBench:
                 static = self._source_static()
                 until = (self.generator.constant_until(self.t) if self._daq_ao is None else
                          self._daq_constant_until(self.t)) if static else math.inf
+                if self.enable is not None and self.enable.expires_at() > self.t:
+                    until = min(until, self.enable.expires_at())  # the device disables HV by itself then
                 if static and edge is not None and self._held_edges(min(t, until)):
                     continue
                 self._step((min(end, until) - self.t) if static else min(self.MAX_STEP, end - self.t))
@@ -244,8 +247,16 @@ class SimulatedBench:
         settled = abs(self._target(self.t) - self.output) < 1e-9
         return not moving and settled
 
+    def add_enable_line(self, timeout: float):
+        """The amplifier's HV enable, a DAQ line under a hardware watchdog of ``timeout`` s (low: 0 V)."""
+        from .enable_sim import SimulatedEnableLine
+
+        self.enable = SimulatedEnableLine(self.clock.now, timeout, before_change=self.advance)
+        return self.enable
+
     def _target(self, t: float) -> float:
-        return 0.0 if (self.tripped or self.broken) else self._unbroken_target(t)
+        disabled = self.enable is not None and not self.enable.high_at(t)
+        return 0.0 if (self.tripped or self.broken or disabled) else self._unbroken_target(t)
 
     def _unbroken_target(self, t: float) -> float:
         spec = self.s.amplifier

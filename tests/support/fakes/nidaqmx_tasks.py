@@ -29,6 +29,7 @@ class FakeDevice:
         self.holders: dict[str, "FakeTask"] = {}
         self.fail = False  # the device is gone: every call raises
         self.ai_source = lambda: ()  # what the analog inputs read (one value per channel)
+        self.do: dict[str, bool] = {}  # digital output lines' levels (True: high)
 
 
 class FakeTask:
@@ -42,6 +43,8 @@ class FakeTask:
         log = dev.log
         self.ai_channels = SimpleNamespace(add_ai_voltage_chan=lambda ch, **kw: log.append(("ai_chan", ch, kw)))
         self.ao_channels = SimpleNamespace(add_ao_voltage_chan=self._add_ao)
+        self.do_channels = SimpleNamespace(add_do_chan=self._add_do)
+        self.do_lines: list[str] = []
         self.timing = SimpleNamespace(cfg_samp_clk_timing=self._timing)
         self.triggers = SimpleNamespace(start_trigger=SimpleNamespace(
             cfg_dig_edge_start_trig=lambda src: log.append(("start_trigger", src))))
@@ -59,6 +62,15 @@ class FakeTask:
             raise DaqError(f"Resource reserved: {ch} (fake)", -50103)
         self.dev.holders[ch] = self
 
+    def _add_do(self, ch, **kw):
+        self._check()
+        self.dev.log.append(("do_chan", ch))
+        holder = self.dev.holders.get(ch)
+        if holder is not None and not holder.closed:
+            raise DaqError(f"Resource reserved: {ch} (fake)", -50103)
+        self.dev.holders[ch] = self
+        self.do_lines.append(ch)
+
     def _timing(self, rate, source="", active_edge=None, sample_mode=AcquisitionType.FINITE, samps_per_chan=1000):
         self.dev.log.append(("timing", rate, sample_mode, samps_per_chan))
         self.mode, self.samps_per_chan = sample_mode, samps_per_chan
@@ -69,6 +81,10 @@ class FakeTask:
         if wd is not None and not wd.closed:
             wd.check()
         self.dev.log.append(("write", np.size(data), auto_start))
+        if self.do_lines:  # a digital line: on demand
+            for ch in self.do_lines:
+                self.dev.do[ch] = bool(data)
+            return
         if self.mode is None:  # on-demand: the output follows at once
             self.dev.level = float(np.ravel(data)[-1])
         else:
@@ -114,6 +130,7 @@ class FakeWatchdogTask:
             raise DaqError(f"{device_name}: watchdog timer tasks belong to the chassis {chassis} (fake)", -200220)
         self.dev, self.timeout = dev, timeout
         self.states: list = []
+        self.do_states: list = []
         self.resets = 0
         self.started = self.closed = self.expired = False
         self._since = 0.0
@@ -124,6 +141,9 @@ class FakeWatchdogTask:
         if getattr(self.dev, "watchdog_do_only", False):
             raise DaqError("AO expiration states are not supported by this device (fake)", -201168)
         self.states = list(states)
+
+    def cfg_watchdog_do_expir_states(self, states):
+        self.do_states = list(states)
 
     def start(self):
         self.started = True
@@ -145,6 +165,10 @@ class FakeWatchdogTask:
         self.expired = True
         for s in self.states:
             self.dev.level = float(s.expiration_state)
+        from nidaqmx.constants import Level
+
+        for s in self.do_states:
+            self.dev.do[s.physical_channel] = s.expiration_state == Level.HIGH
 
     def clear_expiration(self):
         self.expired = False
