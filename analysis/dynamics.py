@@ -282,27 +282,58 @@ def simulate(a, v: Viscoelastic, t, drive, material: str = "neo-hookean", rtol: 
     return Trajectory(t, volts, d * a.angle_scale, l1 + d, xi, float(tf), int(acc), int(rej), int(by_rodas))
 
 
+STEADY_TOL = 1e-3  # relative: a steady state's last cycle changes by less when the run is doubled
+MAX_CYCLES = 16384  # the longest run (cycles) frequency_response tries before saying it is not steady
+
+
+def _last_cycle(a, v: Viscoelastic, f: float, vpp: float, cycles: int, material: str, rtol: float,
+                layers: str, n: int = 256) -> tuple[float, complex, bool]:
+    """(peak-to-peak angle, the fundamental's complex amplitude against the drive's, failed) of the
+    last of ``cycles`` drive cycles from rest; only the last cycle is sampled finely."""
+    T = 1.0 / f
+    t = np.concatenate([np.arange(cycles - 1) * T, (cycles - 1) * T + np.linspace(0.0, T, n + 1)])
+    tr = simulate(a, v, t, ("sine", vpp, f), material, rtol, layers=layers)
+    th, tt = tr.angle[-n - 1:], tr.time[-n - 1:]
+    failed = bool(math.isfinite(tr.failure_time))
+    if failed or not np.all(np.isfinite(th)):
+        return math.nan, complex(math.nan), True
+    c = np.exp(-2j * np.pi * f * tt[:-1])
+    ref = np.sum(-np.cos(2 * np.pi * f * tt[:-1]) * c)  # the drive's fundamental
+    return float(np.max(th) - np.min(th)), complex(np.sum(th[:-1] * c) / ref), False
+
+
 def frequency_response(a, v: Viscoelastic, freqs, vpp: float, cycles: int = 12, material: str = "neo-hookean",
                        rtol: float = 1e-9, layers: str = "uniform") -> list[dict]:
     """Per drive frequency: the angle's peak-to-peak over the last cycle, and the phase lag (deg) of
-    its fundamental behind the drive's, once the start-up transient has had ``cycles`` − 1 cycles."""
+    its fundamental behind the drive's, in the steady state. From rest the free oscillation decays
+    at the rate of the slowest damped mode, which above resonance takes hundreds of cycles, so the
+    run starts at ``cycles`` and doubles until the last cycle changes by less than STEADY_TOL
+    (relative, in peak-to-peak and in the fundamental); ``cycles`` then says how long it took, and
+    ``steady`` is False where MAX_CYCLES were not enough. A run that fails has None for both. The
+    branches' slow creep under the drive's mean voltage goes on below that tolerance a doubling, so
+    much longer runs still drift by a fraction of a percent."""
     from .errors import InputError
 
     if any(not (f > 0 and math.isfinite(f)) for f in freqs):
         raise InputError(f"frequencies: each > 0 Hz, got {list(freqs)}")
+    if not (isinstance(cycles, int) and 2 <= cycles <= MAX_CYCLES):
+        raise InputError(f"cycles: an integer from 2 to {MAX_CYCLES}, got {cycles!r}")
     out = []
     for f in freqs:
-        n = 256
-        t = np.linspace(0.0, cycles / f, cycles * n + 1)
-        tr = simulate(a, v, t, ("sine", vpp, f), material, rtol, layers=layers)
-        last = slice(-n - 1, None)
-        th, tt = tr.angle[last], tr.time[last]
-        ref = -np.cos(2 * np.pi * f * tt)  # the drive's fundamental
-        c = np.exp(-2j * np.pi * f * tt[:-1])
-        phase = np.angle(np.sum(th[:-1] * c)) - np.angle(np.sum(ref[:-1] * c))
-        out.append({"frequency": float(f), "angle_pp": float(np.nanmax(th) - np.nanmin(th)),
-                    "phase_lag_deg": float(-np.degrees((phase + np.pi) % (2 * np.pi) - np.pi)),
-                    "failed": bool(math.isfinite(tr.failure_time))})
+        n_cyc = cycles
+        pp, amp, failed = _last_cycle(a, v, f, vpp, n_cyc, material, rtol, layers)
+        steady = False
+        while not failed and n_cyc < MAX_CYCLES:
+            pp2, amp2, failed = _last_cycle(a, v, f, vpp, 2 * n_cyc, material, rtol, layers)
+            if failed:
+                break
+            steady = (abs(pp2 - pp) <= STEADY_TOL * abs(pp2) and abs(amp2 - amp) <= STEADY_TOL * abs(amp2))
+            n_cyc, pp, amp = 2 * n_cyc, pp2, amp2
+            if steady:
+                break
+        out.append({"frequency": float(f), "angle_pp": None if failed else pp,
+                    "phase_lag_deg": None if failed else float(-np.degrees(np.angle(amp))),
+                    "failed": failed, "cycles": n_cyc, "steady": steady})
     return out
 
 

@@ -129,7 +129,9 @@ def run_dynamics(args, a) -> int:
               "by Rodas5 (implicit), the rest by DOP853")
     for r in doc.get("frequency_response", []):
         amp = "breakdown" if r["failed"] else f"{deg(r['angle_pp'])} peak to peak, lag {r['phase_lag_deg']:.1f}°"
-        print(f"  {r['frequency']:8.3g} Hz: {amp}")
+        steady = (f"steady after {r['cycles']} cycles" if r["steady"] else
+                  f"NOT STEADY after {r['cycles']} cycles: the free oscillation has not decayed")
+        print(f"  {r['frequency']:8.3g} Hz: {amp} ({steady})")
     return 0
 
 

@@ -133,6 +133,20 @@ def test_the_frequency_response_shows_a_resonance_and_a_phase_lag_that_grows():
     assert amps[3] < amps[0]  # far above resonance the film cannot follow
 
 
+@pytest.mark.parametrize("f", [50.0, 100.0])
+def test_above_resonance_the_response_is_the_steady_state_of_a_long_integration(f):
+    """28.3: 12 cycles from rest left the free oscillation in: 5.26° at 50 Hz and 7.20° at 100 Hz where
+    the steady state is 3.77° and 0.867°. The response now runs until the last cycle stops changing."""
+    r, = frequency_response(CRAWLER, Viscoelastic(), [f], 6000.0)
+    assert r["steady"] and r["cycles"] > 12
+    n, cycles = 256, 768  # the reference: a long run, its last cycle sampled finely
+    t = np.concatenate([np.arange(cycles - 1) / f, (cycles - 1) / f + np.linspace(0, 1 / f, n + 1)])
+    th = simulate(CRAWLER, Viscoelastic(), t, ("sine", 6000.0, f), rtol=1e-9).angle[-n - 1:]
+    # within 1 %: after the free oscillation, the branches' slow creep under the mean voltage still
+    # grows the amplitude by ~0.1 % a doubling (50 Hz: 192 → 1536 cycles, +0.4 %)
+    assert r["angle_pp"] == pytest.approx(float(np.max(th) - np.min(th)), rel=1e-2)
+
+
 def test_bad_dynamics_input_is_a_clear_error():
     from analysis.errors import InputError
 

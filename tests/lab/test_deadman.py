@@ -411,11 +411,33 @@ def test_a_level_outlives_a_dead_host_by_at_most_one_piece(tmp_path, text, kind)
 SHORT_SINE = SINE_RAISED.replace("low_voltage = 3000.0", "low_voltage = 0.0").replace("cycles = 30", "cycles = 15")
 
 
-def test_a_waveform_outlives_a_dead_host_by_at_most_max_unattended(tmp_path):
+SHORT_CONTINUOUS = """
+[protocol]
+kind = "bending_ramp"
+name = "a continuous ramp within one piece"
+[ramp]
+mode = "continuous"
+start_voltage = 0.0
+stop_voltage = 4000.0
+rate = 2500.0
+sample_rate = 20.0
+[[laser_positions]]
+from_voltage = 0.0
+distance = 0.045
+"""
+
+
+@pytest.mark.parametrize("text", [SHORT_SINE, SHORT_CONTINUOUS], ids=["sine", "continuous ramp"])
+def test_a_waveform_outlives_a_dead_host_by_at_most_max_unattended(tmp_path, text):
     """26.1: hardware-timed drives are bounded by source.max_unattended on a hardware bench."""
     rig = unattended_rig(tmp_path)
     try:
-        run = Run(rig, protocol(tmp_path, SHORT_SINE))
+        run = Run(rig, protocol(tmp_path, text), stdin=subprocess.PIPE)
+        if "laser_positions" in text:  # the operator's move, confirmed at 0 V
+            run.wait_stderr("Move the laser spot to 45 mm")
+            rig.move_spot(0.045)
+            run.proc.stdin.write(b"\n")
+            run.proc.stdin.flush()
         t_on = rig.wait_output(lambda v: v > 2500.0)
         t = kill_both(run)
         latency = rig.zero_since(t_on, hold=1.0, timeout=10)
