@@ -73,6 +73,7 @@ class Readings:
     length_sigma: float = 0.5e-3  # m
     times: np.ndarray | None = None  # s per point: when it was read (the mean time of its samples)
     drive: tuple[np.ndarray, np.ndarray] | None = None  # (s, V): the run's voltage, piecewise linear
+    not_of_the_arc: int = 0  # samples left out as readings of the end face, the far side or past the tip
 
 
 @dataclass

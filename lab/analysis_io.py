@@ -14,6 +14,9 @@ import h5py
 import numpy as np
 
 from analysis.actuator import ActuatorError, actuator_from_mapping
+from analysis.curve import analyse
+from analysis.errors import InputError
+from analysis.geometry import Spot, angles_from_run
 from analysis.held import held_value, settled
 
 from .runfile import RunFileError, bench_resolved, ending, open_run, read_samples, segments
@@ -52,6 +55,15 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
         raise RunFileError(f"{path}: bench_resolved lacks a usable actuator or laser surface ({exc})") from None
     cmd, vm, disp, seg = s["voltage_command"], s["voltage_monitor"], s["displacement"], s["segment"]
     ok = np.isfinite(disp) & (s["laser_state"] == 0)
+    # readings not of the facing arc (the end face, the far side, past the tip): left out, as lab report
+    # leaves them out of the angles; the model's spot on the arc cannot describe them
+    length = (bench.get("specimen") or {}).get("active_length") or analyse(actuator).length
+    try:
+        off = angles_from_run(disp, s["laser_distance"], cmd, length, actuator.spring_outer_radius,
+                              Spot(surface)).off_actuator
+    except InputError:  # no 0 V reading to zero on: the fit's own checks say so
+        off = np.zeros(disp.shape, dtype=bool)
+    ok &= ~off
     ok &= ~np.isfinite(vm) | (np.abs(vm - cmd) <= 0.05 * np.abs(cmd) + 50.0)
     observed = None
     if stop_kind == "breakdown" and cmd.size:
@@ -118,7 +130,7 @@ def measurement_points(path: str | Path, settle_fraction: float = 0.5):
     spec = bench.get("specimen") or {}
     return Readings(np.asarray(V, float), np.asarray(R, float), sig, np.asarray(P, int), dists, dsig, surface, 1.0,
                     observed, None, spec.get("active_length"), spec.get("active_length_sigma", 0.5e-3),
-                    np.asarray(T, float), drive), actuator
+                    np.asarray(T, float), drive, int(np.count_nonzero(off))), actuator
 
 
 def drive_history(time, cmd, seg, events: list[tuple[float, str]], levels: bool, slew: float = 1e-3):
@@ -176,7 +188,7 @@ def combine_readings(parts: list) -> "object":
         raise RunFileError("the runs record different measured active lengths: fit them one at a time")
     return Readings(np.concatenate(V), np.concatenate(R), np.concatenate(S), np.concatenate(P), np.concatenate(D),
                     np.concatenate(DS), parts[0].surface, 1.0, min(obs) if obs else None, np.concatenate(RUN),
-                    parts[0].length, parts[0].length_sigma)
+                    parts[0].length, parts[0].length_sigma, not_of_the_arc=sum(r.not_of_the_arc for r in parts))
 
 
 def write_measurement_fit(path: str | Path, r, data, sources: list[str]) -> str:

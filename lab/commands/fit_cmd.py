@@ -147,7 +147,7 @@ def main(args: argparse.Namespace) -> int:
     groups = [] if args.no_write else [write_measurement_fit(f, res, data, list(args.files)) for f in args.files]
     if args.json:
         doc = res.to_json_dict()
-        doc.update(figure=str(fig), written=groups)
+        doc.update(figure=str(fig), written=groups, not_of_the_arc_samples=data.not_of_the_arc)
         print(json.dumps(doc))
         return 0 if res.success else 1
     print(f"fit of {res.n_points} laser readings from {len(args.files)} run(s), in measurement space, "
@@ -181,6 +181,9 @@ def main(args: argparse.Namespace) -> int:
              f"{c['model_breakdown'] / 1e3:.4g} kV)" if c.get("model_breakdown") is not None else ""))
     print(f"  chi2/dof = {res.chi2:.4g}/{res.dof} = {res.reduced_chi2:.3g}  (p = {res.p_value:.3g})"
           + ("" if res.success else "  <- MISFIT: do not quote these σ"))
+    if data.not_of_the_arc:
+        print(f"  note: {data.not_of_the_arc} sample(s) not of the facing arc (the end face, the far side or past the "
+              "tip) left out, as lab report leaves them out of the angles")
     if res.off_arc:
         print(f"  warning: {res.off_arc} reading(s) where the fitted spot lies past the arc's end (end cap or miss)")
     print(f"  predicted failure: {res.predicted_failure_mode} at {res.predicted_failure_voltage / 1e3:.4g} "

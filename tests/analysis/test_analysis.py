@@ -244,6 +244,11 @@ def test_concave_side_end_face_readings_are_left_out_end_to_end(tmp_path):
     err = np.abs(series.angle - model)[ok & settled]
     assert err.size > 100 and np.median(err) < 1e-4 and np.max(err) < math.radians(0.5)
     assert np.any(series.off_actuator) and not np.any(series.off_actuator & (model < 0.97 * theta_cross))
+    # 28.6: lab fit kept them, and every such run was a MISFIT (chi2/dof ~4e8); it leaves them out too
+    fit = lab("fit", str(f), "--json", "--no-profile", "--no-write")
+    doc = json.loads(fit.stdout)
+    assert doc["not_of_the_arc_samples"] == int(np.count_nonzero(series.off_actuator)) > 0
+    assert fit.returncode == 0 and doc["success"], doc["message"]
 
 
 def test_report_and_design_commands(ramp_file, tmp_path):
