@@ -101,11 +101,17 @@ def run_dynamics(args, a) -> int:
         raise InputError(usage) from None
     tr = simulate(a, v, t, drive, args.material, layers=args.layers)
     ok = np.isfinite(tr.angle)
+    peak = float(np.max(tr.angle[ok])) if ok.any() else None
+    if np.isfinite(tr.failure_time) and tr.failure_time > 0:  # the peak is reached on the way to the
+        before = simulate(a, v, np.linspace(0.0, tr.failure_time * (1 - 1e-9), 2001), drive, args.material,
+                          layers=args.layers)  # failure, which the output times may all fall after
+        fine = before.angle[np.isfinite(before.angle)]
+        peak = max(peak if peak is not None else -np.inf, float(np.max(fine))) if fine.size else peak
     doc = {"model": {"material": args.material, "layers": args.layers, "dynamics": "viscoelastic",
                      "modulus_ratio": list(v.modulus_ratio), "relaxation_time": list(v.relaxation_time),
                      "end_cap_mass": v.end_cap_mass},
            "drive": args.drive, "failure_time": tr.failure_time if np.isfinite(tr.failure_time) else None,
-           "peak_angle": float(np.max(tr.angle[ok])) if ok.any() else None,
+           "peak_angle": peak,
            "final_angle": float(tr.angle[-1]) if ok[-1] else None, "steps": tr.steps,
            "stiff_steps": tr.stiff_steps,  # of the steps, Rodas5's once the system proved stiff
            "points": [{"time": float(x), "voltage": float(u), "angle": (float(th) if np.isfinite(th) else None)}

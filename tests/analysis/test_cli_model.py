@@ -139,6 +139,14 @@ def test_viscoelastic_dynamics_from_the_command_line(tmp_path):
     assert none.returncode == 2 and "needs --drive" in none.stderr
 
 
+def test_a_hold_that_fails_at_once_reports_the_angle_it_reached():
+    """28.7: the output times all fell after a breakdown in the first millisecond: "peak angle 0°"."""
+    p = lab("model", "--preset", "table1", "--dynamics", "viscoelastic", "--drive", "hold:30kV:60", "--json")
+    doc = json.loads(p.stdout)
+    assert doc["failure_time"] is not None and doc["failure_time"] < 2e-3
+    assert doc["peak_angle"] > np.radians(1.0)
+
+
 def test_the_crawler_from_physics_from_the_command_line():
     """A bench file is accepted (its [actuator]); --crawl gives speeds from the physics tier with the
     shipped friction fit, the same numbers as the Python call; bad coefficients are exit 2."""
