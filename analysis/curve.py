@@ -204,6 +204,13 @@ def _curve_end(res: Analysis) -> ModeState | None:
     return end
 
 
+def curve_end_voltage(a: Actuator, material: str = "neo-hookean", layers: str = "uniform") -> float | None:
+    """V where the intact film's equilibrium ends (EMI or the stretch bound) before it fails, else None:
+    past it :func:`intact_angles` holds the end's angle, so a level near it is where a fit has a kink."""
+    end = _curve_end(analyse(a, (), material, layers))
+    return None if end is None else float(end.voltage)
+
+
 def _phi2_along(a: Actuator, res: Analysis, material: str, layers: str):
     """Φ̃²(δ) on the equilibrium curve, explicit in δ (tier 1-2: δ f(δ)/δ over λ λ2p² S1; tier 3: f/(λ2p² E))."""
     l1, l2 = res.lambda_1i, a.prestretch_circ

@@ -42,7 +42,7 @@ from scipy import optimize, stats
 
 from .actuator import Actuator
 from .errors import InputError
-from .curve import RUPTURES, analyse, intact_angles, rupture
+from .curve import RUPTURES, analyse, curve_end_voltage, intact_angles, rupture
 from .fit import DEFAULT_BOUNDS, FITTABLE, FitError, FitResult, _finite, _profile_intervals
 from .geometry import deflection
 
@@ -95,6 +95,7 @@ class MeasurementFit(FitResult):
     lower95: np.ndarray = field(default_factory=lambda: np.empty(0))  # the 95 % profile interval
     upper95: np.ndarray = field(default_factory=lambda: np.empty(0))
     at_bound: dict = field(default_factory=dict)  # name -> "lower"/"upper": its 68 % interval runs to the fit's bound
+    curve_end: tuple | None = None  # (V, σ V, the nearest measured level V) where the model's curve ends near a level
 
     def to_json_dict(self) -> dict:
         doc = super().to_json_dict()
@@ -111,6 +112,9 @@ class MeasurementFit(FitResult):
             doc["parameters"][n].update(_finite({"sigma_linear": float(sl), "lower95": float(lo), "upper95": float(hi)}))
             if n in self.at_bound:
                 doc["parameters"][n]["interval_reaches_bound"] = self.at_bound[n]
+        if self.curve_end is not None:
+            doc["curve_end_near_a_level"] = _finite({"voltage": self.curve_end[0], "sigma": self.curve_end[1],
+                                                     "level": self.curve_end[2]})
         doc.update(_finite({"nuisance": self.nuisance, "censoring": self.censored, "off_arc_points": self.off_arc,
                             "space": "laser reading (m)", "starts": self.starts, "runs_test_p": self.runs_p,
                             "model": model, "n_fitted": self.n_params}))
@@ -394,6 +398,7 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
         except InputError:  # an infeasible parameter set (an ActuatorError, a Gent limit below the prestretch)
             grad[i] = math.nan
     vf_sigma = float(np.sqrt(max(grad @ cov @ grad, 0.0)))
+    curve_end = _end_near_a_level(model, sol.x[:k], cov[:k, :k], data, material, layers)
     sig_lin = sig.copy()
     if profile:
         def prof_jac(x: np.ndarray) -> np.ndarray:
@@ -461,13 +466,45 @@ def fit_readings(base: Actuator, data: Readings, free: list[str], bounds: dict |
             for n, side in at_bound.items()) + ": the data bound it from one side only"
             + (f", and the intervals of {', '.join(others)} end where it reaches that bound (they can miss "
                "the truth)" if others else "") + "; fix it, or fit fewer parameters")
+    if curve_end is not None:
+        message += (f"; NEAR THE CURVE'S END: the model's equilibrium ends at {curve_end[0] / 1e3:.4g} ± "
+                    f"{curve_end[1] / 1e3:.2g} kV, within {NEAR_END_SIGMAS:g} σ of the level at "
+                    f"{curve_end[2] / 1e3:.4g} kV; past the end the angle is held, so the likelihood has a kink "
+                    "there and the σ may be too small (leave that level out, or add levels below it)")
     return MeasurementFit(list(free), vals, sig, corr, chi2, dof, p, int(data.volts.size), success, message, a_fit,
                           res.failure.voltage, vf_sigma, res.failure_mode, data.observed_failure,
                           lower=np.exp(lower), upper=np.exp(upper), nuisance=nuisance, censored=censored,
                           sigma_linear=sig_lin, lower95=np.exp(lo95), upper95=np.exp(hi95),
                           fitted_reading=m, off_arc=int(np.count_nonzero(off)), starts=len(picks), runs_p=runs_p,
                           material=material, layers=layers, n_params=int(sol.x.size), viscoelastic=viscoelastic,
-                          at_bound=at_bound)
+                          at_bound=at_bound, curve_end=curve_end)
+
+
+NEAR_END_SIGMAS = 3.0  # a measured level this close to the model's curve end (in its σ) is flagged
+
+
+def _end_near_a_level(model, x, cov, data, material: str, layers: str) -> tuple | None:
+    """(end V, its σ, the nearest measured level) if the fitted curve ends within NEAR_END_SIGMAS σ
+    (at least 1 V) of a measured level, else None. σ from the covariance by central differences."""
+    a = model.actuator(x)
+    v_end = curve_end_voltage(a, material, layers)
+    levels = np.unique(data.volts[data.volts > 0])
+    if v_end is None or levels.size == 0:
+        return None
+    grad = np.zeros(x.size)
+    for i in range(x.size):
+        xp, xm = x.copy(), x.copy()
+        xp[i] += 1e-6
+        xm[i] -= 1e-6
+        ends = [curve_end_voltage(model.actuator(y), material, layers) for y in (xp, xm)]
+        if any(e is None for e in ends):
+            return None
+        grad[i] = (ends[0] - ends[1]) / 2e-6
+    sigma = float(np.sqrt(max(grad @ cov @ grad, 0.0)))
+    nearest = float(levels[np.argmin(np.abs(levels - v_end))])
+    if abs(nearest - v_end) > max(NEAR_END_SIGMAS * sigma, 1.0):
+        return None
+    return v_end, sigma, nearest
 
 
 def _log_bracket(vf: float, top: float, hi: float) -> float:

@@ -305,3 +305,40 @@ def test_degenerate_parameters_are_refused_with_the_physics():
     with pytest.raises(FitError, match="μ/ε, k/μ and B0/μ"):
         fit_angles(CONSISTENT.with_(spring_bending_stiffness=CONSISTENT.B0), V, y, 1e-3 + 0.01 * y,
                    ["shear_modulus", "spring_rate", "relative_permittivity", "spring_bending_stiffness"])
+
+
+def _readings_of(a, V, x, noise, seed):
+    """Laser readings of a film that held at each level (its intact angle), through the geometry."""
+    from analysis.curve import analyse, intact_angles
+    from analysis.geometry import deflection
+    from analysis.measure_fit import Readings
+
+    rng = np.random.default_rng(seed)
+    V = np.asarray(V, float)
+    La = analyse(a).length
+    d, _ = deflection(intact_angles(a, V), np.full(V.size, x), La, a.spring_outer_radius, "active", True)
+    reading = 2e-3 + d + rng.normal(0.0, noise, V.size)
+    return Readings(V, reading, np.full(V.size, noise), np.zeros(V.size, int), np.array([x]),
+                    np.array([0.2e-3]))
+
+
+def test_a_fit_whose_curve_ends_at_a_measured_level_says_so():
+    """28.1: past the curve's end the angle is held, so where the fitted end meets a level the
+    likelihood has a kink and fits stated σ 40-88 times too small, unflagged. Such a fit now says so."""
+    from analysis.actuator import TABLE1
+    from analysis.curve import curve_end_voltage
+    from analysis.measure_fit import fit_readings
+
+    truth = TABLE1.with_(shear_modulus=8e3, spring_rate=600.0)
+    v_end = curve_end_voltage(truth)
+
+    def fit(top: float):
+        V = np.concatenate([[0.0], np.linspace(500.0, top, 12)])
+        return fit_readings(truth.with_(shear_modulus=10e3), _readings_of(truth, V, 0.04, 1e-6, 1),
+                            ["shear_modulus"], profile=False)
+    res = fit(v_end - 0.5)  # the top level half a volt below the truth's end: the issue's cusp
+    assert res.curve_end is not None and "NEAR THE CURVE'S END" in res.message, res.message
+    lo, hi = sorted((res.curve_end[0], res.curve_end[2]))
+    assert hi - lo <= max(3 * res.curve_end[1], 1.0)
+    res = fit(0.6 * v_end)  # levels well below the end: nothing to say
+    assert res.curve_end is None and "NEAR THE CURVE'S END" not in res.message
