@@ -76,6 +76,10 @@ class Dialect:
     # ``*RST``: a previous user's modulation, sum or inverted polarity would change the real output
     # while every level the driver reads back looks right
     reset_checks: tuple[tuple[str, str], ...] = ()
+    # the dialect can say where a triggered burst rests (Rigol BURSt:IDLE, DG2000/DG800 Programming
+    # Guides; the DG1000Z's own default is not documented in the pages found): set to the burst's low
+    # or high end, so the output waits for the trigger at 0 V, whatever the model's default
+    burst_idle: bool = False
 
     def src(self, ch: int) -> str:
         return f"{self.colon}SOUR{ch}:" if self.channels > 1 else f"{self.colon}SOUR:"
@@ -90,7 +94,7 @@ DIALECTS = {
                                    ("{s}FM:STAT?", "0"), ("{s}PM:STAT?", "0"))),
     "33210": Dialect("Keysight 33210A/33220A", 1, limits=False, arb=False, reset_checks=(("{o}:POL?", "NORM"),)),
     "DG1000Z": Dialect("Rigol DG1000Z", 2, limits=False, arb=False, colon=":",
-                       reset_checks=(("{o}:POL?", "NORM"),)),
+                       reset_checks=(("{o}:POL?", "NORM"),), burst_idle=True),
 }
 
 
@@ -267,6 +271,8 @@ class FunctionGenerator:
         self.write(f"{s}BURS:MODE TRIG")
         self.write(f"{s}BURS:NCYC {int(ncycles)}")
         self.write(f"{s}BURS:PHAS {phase_deg:.6g}")
+        if self.dialect.burst_idle:  # -90°: a sine that starts at its low level rests there (+90°: its high)
+            self.write(f"{s}BURS:IDLE {'BOTTOM' if phase_deg < 0 else 'TOP' if phase_deg > 0 else 'FPT'}")
         self.write(f"{self.dialect.colon}TRIG{self.channel if self.dialect.channels > 1 else ''}:SOUR BUS")
         self.write(f"{s}BURS:STAT ON")
         self.check_errors("burst")  # also waits until the burst is armed

@@ -23,7 +23,8 @@ From the manuals (see ``../shared/notes/manuals.md`` for the pages):
   its offset, ``SUM:STAT ON`` adds ``SUM:AMPL`` percent of the amplitude at ``SUM:INT:FREQ``,
   ``AM:STAT ON`` modulates the amplitude fully at ``AM:INT:FREQ``; FM and PM are state only.
 It leaves out: the output's own rise time and filters, sweeps, and every function but DC, SIN and
-ARB; each dialect's own syntax (it parses every one).
+ARB; each dialect's own syntax (it parses every one, but for Rigol's ``BURS:IDLE``, which only a
+Rigol identity accepts: another model queues "Undefined header").
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class Channel:
     burst: bool = False
     ncycles: int = 1
     phase: float = 0.0  # degrees, the burst's start phase
+    idle: str | None = None  # Rigol BURS:IDLE (FPT, TOP, CENTER, BOTTOM); None: the start phase (FPT)
     trig_source: str = "IMM"
     arb_name: str | None = None
     srate: float = 40e3
@@ -180,9 +182,9 @@ class GeneratorSimulator(ScpiServer):
             if not c.burst:
                 return sine(t - c.changed_at)
             if c.triggered_at is None or t < c.triggered_at:
-                return c.offset if self.faults.generator_idle_at_offset else sine(0.0)
+                return self._idle(c, sine(0.0))
             tau = t - c.triggered_at
-            return sine(tau) if tau < c.ncycles / c.freq else sine(0.0)
+            return sine(tau) if tau < c.ncycles / c.freq else self._idle(c, sine(0.0))
         if c.func == "ARB" and c.arb_name in c.arbs:
             wave = c.arbs[c.arb_name]
             scale = lambda x: c.offset + 0.5 * c.ampl * x  # noqa: E731
@@ -194,6 +196,18 @@ class GeneratorSimulator(ScpiServer):
             k = int((t - c.changed_at) * c.srate) % wave.size
             return scale(wave[k])
         return c.offset
+
+    def _idle(self, c: Channel, first_point: float) -> float:
+        """Where a triggered burst rests before its trigger and after it: ``BURS:IDLE`` on a Rigol
+        (DG2000/DG800 Programming Guides), the start phase otherwise (or the offset, as the fault)."""
+        idle = "CENTER" if self.faults.generator_idle_at_offset and c.idle is None else c.idle
+        if idle == "TOP":
+            return c.offset + 0.5 * c.ampl
+        if idle == "BOTTOM":
+            return c.offset - 0.5 * c.ampl
+        if idle == "CENTER":
+            return c.offset
+        return first_point
 
     # ---- SCPI ----
     def handle(self, line: str) -> list[str]:
@@ -369,6 +383,12 @@ class GeneratorSimulator(ScpiServer):
             return None
         if path == "BURS:PHAS":
             c.phase = float(arg)
+            return None
+        if path == "BURS:IDLE" and "RIGOL" in self.idn.upper():  # Rigol's own command
+            if arg.upper() not in ("FPT", "TOP", "CENTER", "BOTTOM"):
+                self.errors.append('-224,"Illegal parameter value"')
+                return None
+            c.idle = arg.upper()
             return None
         if path == "BURS:NCYC":
             c.ncycles = int(float(arg))

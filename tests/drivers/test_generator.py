@@ -181,6 +181,34 @@ def test_sine_is_set_up_with_the_output_off_and_the_burst_rests_at_zero(sim_gen)
     assert sim.output_voltage(1.0 + 3 / 20 + 0.01) == pytest.approx(0.0, abs=1e-9)  # rests at 0 V after
 
 
+@pytest.mark.parametrize("polarity", [1, -1])
+def test_a_rigol_burst_waits_for_its_trigger_at_0_v_whatever_its_idle_default(polarity):
+    """27.4: a Rigol burst rests at its BURS:IDLE level (FPT, TOP, CENTER or BOTTOM; the DG1000Z's default
+    is not documented); at CENTER a 0-6 kV drive put 3 kV on the film before the trigger. The driver
+    sets the idle at the end the sine starts from (modelled here as a unit idling at CENTER)."""
+    sim = GeneratorSimulator(clock=lambda: 0.0, idn="Rigol Technologies,DG1022Z,SIMDG,00.01",
+                             faults=Faults(generator_idle_at_offset=True))
+    try:
+        g = FunctionGenerator(open_resource(sim.address))
+        g.prepare(*sorted((0.0, 6.0 * polarity)))
+        rest, peak = 0.0, 6.0 * polarity
+        g.sine(20.0, min(rest, peak), max(rest, peak))
+        g.burst(3, phase_deg=-90.0 if peak >= rest else 90.0)
+        g.output(True)
+        assert sim.output_voltage(0.0) == pytest.approx(0.0, abs=1e-9)  # armed, waiting at 0 V, not 3 V
+        sim.clock = lambda: 1.0
+        g.trigger()
+        assert sim.output_voltage(1.0 + 3 / 20 + 0.01) == pytest.approx(0.0, abs=1e-9)  # and after it
+    finally:
+        sim.close()
+
+
+def test_burst_idle_is_rigol_syntax_only(sim_gen):
+    sim, g = sim_gen  # a 33522B: its driver never sends it, and its simulator does not take it
+    sim.handle("SOUR1:BURS:IDLE BOTTOM")
+    assert any("Undefined header" in e for e in sim.errors)
+
+
 def test_safe_state_works_after_the_link_is_gone():
     sim = GeneratorSimulator(clock=lambda: 0.0)
     g = FunctionGenerator(open_resource(sim.address, timeout_ms=300))
