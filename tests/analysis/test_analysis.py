@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import json
 import math
 import shutil
@@ -173,7 +175,7 @@ def test_fit_refuses_what_the_data_cannot_support():
 # ---------- closed loop through the simulated bench and the CLI ----------
 
 def lab(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "lab.cli", *args], capture_output=True, text=True, timeout=600, cwd=cwd)
+    return inproc.lab(*args, cwd=cwd)  # the command's output and exit code, in this process
 
 
 @pytest.fixture(scope="module")

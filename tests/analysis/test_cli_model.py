@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,8 +12,7 @@ from analysis.curve import analyse
 from tests.support.model_cases import CASES
 
 
-def lab(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "lab.cli", *args], capture_output=True, text=True, timeout=120)
+from tests.support.inproc import lab  # noqa: E402 - a command's output and exit code, in this process
 
 
 def test_json_contract(tmp_path):

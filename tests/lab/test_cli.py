@@ -3,6 +3,8 @@ numpy, numba, SciPy or h5py), and the one-line help they list is each command's 
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import subprocess
 import sys
 from pathlib import Path
@@ -48,7 +50,7 @@ def test_every_command_speaks_json(tmp_path):
     import json
 
     def run(*args):
-        p = subprocess.run([sys.executable, "-m", "lab.cli", *args], capture_output=True, text=True, timeout=300)
+        p = inproc.lab(*args)  # in this process: the subject is what each command prints
         assert p.returncode == 0, p.stderr
         return json.loads(p.stdout)  # stdout holds the JSON alone: progress and events go to stderr
 

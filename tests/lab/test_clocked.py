@@ -4,6 +4,8 @@ own state, with the reason in the file."""
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import dataclasses
 import json
 import os
@@ -95,15 +97,14 @@ def test_held_stretches_taken_at_once_match_the_edge_by_edge_physics(src, tmp_pa
 
 def test_the_file_says_it_was_acquired_on_the_daq_clock(tmp_path):
     out = tmp_path / "runs"
-    r = subprocess.run([*lab_command(), "run", "gripper_holds", "--bench", str(DAQ_BENCH), "--out", str(out),
-                        "--quiet"], capture_output=True, text=True, timeout=120)
+    r = inproc.lab("run", "gripper_holds", "--bench", str(DAQ_BENCH), "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     (path,) = out.glob("*.h5")
     with h5py.File(path, "r") as f:
         acq = json.loads(f.attrs["acquisition"])
         bench = json.loads(f.attrs["bench_resolved"])
     assert acq["clock"] == "daq" and acq["rate"] == 1000.0 and acq["protocol_rate"] == 20.0
-    r = subprocess.run([*lab_command(), "inspect", str(path)], capture_output=True, text=True)
+    r = inproc.lab("inspect", str(path))
     assert "timed by daq at 1000 S/s" in r.stdout and "× serial" in r.stdout
     assert bench["acquisition"]["laser_scale"] == 4e-3 and bench["units"]["acquisition.laser_scale"] == "m/V"
 
@@ -330,7 +331,7 @@ def test_the_serial_reading_cross_checks_the_analog_scale(tmp_path):
     execute(tmp_path, RAMP, cfg=wrong, name="wrong.h5")
     c = summarise(tmp_path / "wrong.h5").serial_check
     assert c["slope"] == pytest.approx(4.0 / 4.4, rel=2e-3)
-    r = subprocess.run([*lab_command(), "inspect", str(tmp_path / "wrong.h5")], capture_output=True, text=True)
+    r = inproc.lab("inspect", str(tmp_path / "wrong.h5"))
     assert r.returncode == 0 and "0.909" in r.stdout and "× serial" in r.stdout
 
 

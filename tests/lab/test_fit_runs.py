@@ -4,10 +4,11 @@ reported as misfits, and coverage of the stated σ over seeded runs."""
 
 from __future__ import annotations
 
+from tests.support.inproc import lab  # a command's output and exit code, in this process
+
 import json
 import math
 import shutil
-import subprocess
 import tempfile
 from pathlib import Path
 
@@ -24,7 +25,6 @@ from lab.preflight import validate
 from lab.recorder import metadata_digests
 from protocols.load import ProtocolError, library_protocol, protocol_from_toml
 from tests.support.runs import lab_run_in_process
-from tests.support.served import lab_command
 
 TRUE = bench_from_toml(DEFAULT_BENCH.read_text()).actuator  # the world of [sim.truth]: the default, μ = 15 kPa
 TRUE_LENGTH = analyse(TRUE).length
@@ -51,8 +51,7 @@ def make_run(d: Path, text: str, name: str = "run.h5") -> Path:
 
 
 def fit_json(path: Path, *extra: str) -> tuple[int, dict]:
-    r = subprocess.run([*lab_command(), "fit", str(path), "--json", "--figure", str(path.with_suffix(".png")), *extra],
-                       capture_output=True, text=True, timeout=300)
+    r = lab("fit", str(path), "--json", "--figure", str(path.with_suffix(".png")), *extra)
     assert r.stdout, r.stderr
     return r.returncode, json.loads(r.stdout)
 
@@ -116,8 +115,7 @@ def test_a_misfit_is_reported_as_one(prior_off, tmp_path):
 
 
 def test_a_file_given_twice_is_refused(prior_off, tmp_path):
-    r = subprocess.run([*lab_command(), "fit", str(prior_off), str(prior_off), "--no-write"], capture_output=True,
-                       text=True, timeout=120)
+    r = lab("fit", str(prior_off), str(prior_off), "--no-write")
     assert r.returncode == 2 and "given twice" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -302,12 +300,10 @@ def test_the_fits_jacobian_matches_finite_differences_and_the_fit_sits_off_the_o
 def test_lab_fit_points_a_spring_fitted_apart_to_one_spring(prior_off):
     """Freeing k and B0 apart prints the measured advice; the one-spring fit (spring_modulus) runs
     and gives its unit."""
-    base = [*lab_command(), "fit", str(prior_off), "--no-write", "--no-profile", "--figure",
-            str(prior_off.with_name("advice.png"))]
-    r = subprocess.run([*base, "--free", "shear_modulus,spring_rate,spring_bending_stiffness"],
-                       capture_output=True, text=True, timeout=300)
+    base = ["fit", str(prior_off), "--no-write", "--no-profile", "--figure", str(prior_off.with_name("advice.png"))]
+    r = lab(*base, "--free", "shear_modulus,spring_rate,spring_bending_stiffness")
     assert "one spring" in r.stdout and "spring_modulus" in r.stdout, r.stdout + r.stderr
-    r = subprocess.run([*base, "--free", "shear_modulus,spring_modulus"], capture_output=True, text=True, timeout=300)
+    r = lab(*base, "--free", "shear_modulus,spring_modulus")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "GPa" in r.stdout and "note:" not in r.stdout
 

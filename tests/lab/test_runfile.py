@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import json
 import shutil
 import subprocess
@@ -14,11 +16,10 @@ from lab.runfile import bench_resolved, ending, open_run, segments
 from lab.schema import STOP_KINDS
 from protocols.load import library_protocol, load_protocol
 from protocols.plan import compile_plan
-from tests.support.served import lab_command
 
 
 def _lab(*args, cwd=None):
-    return subprocess.run([*lab_command(), *args], capture_output=True, text=True, timeout=300, cwd=cwd)
+    return inproc.lab(*args, cwd=cwd)  # the command's output and exit code, in this process
 
 
 @pytest.fixture(scope="module")

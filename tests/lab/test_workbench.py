@@ -3,6 +3,8 @@ CSV export that reloads to the same values, and the NeXus default plot a generic
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import json
 import os
 import re
@@ -23,8 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def lab(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "lab.cli", *args], capture_output=True, text=True, timeout=300,
-                          cwd=cwd)
+    return inproc.lab(*args, cwd=cwd)  # the command's output and exit code, in this process
 
 
 def test_the_readme_python_section_runs_as_written(tmp_path):

@@ -3,8 +3,6 @@ naming the key, every problem at once, and nothing is energised."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -160,8 +158,9 @@ def test_bench_file_errors():
 
 
 def lab(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "lab.cli", *args], capture_output=True, text=True, timeout=300,
-                          cwd=cwd or ROOT)
+    from tests.support.inproc import lab as here
+
+    return here(*args, cwd=cwd or ROOT)  # the command's output and exit code, in this process
 
 
 def test_cli_bad_protocol_energises_nothing_and_writes_nothing(tmp_path):
