@@ -3,9 +3,9 @@ the laser cannot tell from it — which moves with the laser's noise and with th
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import json
-import subprocess
-import sys
 
 import numpy as np
 
@@ -48,12 +48,10 @@ def test_when_the_richer_physics_is_negligible_the_papers_model_is_chosen():
 
 
 def test_lab_model_with_a_protocol_says_which_tier_and_why():
-    p = subprocess.run([sys.executable, "-m", "lab.cli", "model", str(BENCHES / "simulated.toml"), "--protocol",
-                        "bending_ramp_2_6kV", "--json"], capture_output=True, text=True, timeout=120)
+    p = inproc.lab("model", str(BENCHES / "simulated.toml"), "--protocol", "bending_ramp_2_6kV", "--json")
     assert p.returncode == 0, p.stderr
     doc = json.loads(p.stdout)
     assert len(doc["tiers"]) == 8 and doc["chosen"] is not None and doc["laser_noise"] == 0.5e-6
     assert doc["readings"] == 18 and np.isfinite(doc["resolution_angle"]["min"])
-    bad = subprocess.run([sys.executable, "-m", "lab.cli", "model", str(BENCHES / "simulated.toml"), "--protocol",
-                          "crawler_0_6kV"], capture_output=True, text=True, timeout=120)
+    bad = inproc.lab("model", str(BENCHES / "simulated.toml"), "--protocol", "crawler_0_6kV")
     assert bad.returncode == 2 and "crawler" in bad.stderr and "Traceback" not in bad.stderr

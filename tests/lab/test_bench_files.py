@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import dataclasses
 import subprocess
 import sys
@@ -56,8 +58,7 @@ def test_every_problem_is_reported_at_once():
 def test_a_typo_in_a_bench_file_is_exit_2_with_no_file_and_no_traceback(tmp_path):
     bench = tmp_path / "typo.toml"
     bench.write_text(BASE.replace("gain = 1000.0", "gian = 2000.0"))
-    p = subprocess.run([*lab_command(), "run", "bending_ramp_2_6kV", "--bench", str(bench), "--out",
-                        str(tmp_path / "runs"), "--quiet"], capture_output=True, text=True, timeout=120)
+    p = inproc.lab("run", "bending_ramp_2_6kV", "--bench", str(bench), "--out", str(tmp_path / "runs"), "--quiet")
     assert p.returncode == 2 and "typo.toml: amplifier.gian: unknown key" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "runs").exists()
 

@@ -8,6 +8,8 @@ bench/deadman_latency.py.
 
 from __future__ import annotations
 
+from tests.support import inproc
+
 import os
 import random
 import resource
@@ -266,7 +268,7 @@ def test_garbled_crawler_readings_fail_and_the_report_warns(tmp_path):
         run = Run(rig, library_protocol("crawler_0_6kV"))
         code, _, err = run.wait()
         assert code == 1 and "laser link failing" in err
-        rep = subprocess.run([*lab_command(), "report", str(run.file())], capture_output=True, text=True, timeout=120)
+        rep = inproc.lab("report", str(run.file()))
         assert "invalid" in rep.stdout + rep.stderr
     finally:
         rig.close()
@@ -283,7 +285,7 @@ def test_a_full_disk_ends_the_run_failed_and_safe_without_a_crash(rig, tmp_path)
     assert code == 1, (code, err)  # not a segfault, not a traceback
     assert "Traceback" not in err and "write error" in err
     assert abs(rig.output_now()) <= 1.0
-    p = subprocess.run([*lab_command(), "inspect", str(run.file())], capture_output=True, text=True, timeout=60)
+    p = inproc.lab("inspect", str(run.file()))
     assert p.returncode == 0 and "failed" in p.stdout and "write error" in p.stdout
 
 
@@ -324,7 +326,7 @@ def test_byte_flips_never_pass_as_intact_data(rig, tmp_path):
     b = bytearray(data)
     b[off + 17] ^= 0x10
     bad.write_bytes(bytes(b))
-    p = subprocess.run([*lab_command(), "inspect", "--verify", str(bad)], capture_output=True, text=True, timeout=60)
+    p = inproc.lab("inspect", "--verify", str(bad))
     assert p.returncode == 1 and "NOT INTACT" in p.stdout and "Traceback" not in p.stderr
 
 
