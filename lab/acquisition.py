@@ -26,7 +26,9 @@ from drivers.errors import InstrumentError
 from drivers.keyence_lkg import LaserReading, ReadingState
 from protocols.plan import Segment, render_stretch, stretches
 
+from .interlocks import MONITOR_LAG
 from .listeners import Listeners
+from .reading import READ_GRACE, Reading
 from .schema import LASER_STATE_CODES
 
 STATES = {c: ReadingState(s) for s, c in LASER_STATE_CODES.items()}
@@ -102,9 +104,6 @@ class _Stretch:
 def _process(st: _Stretch, b: Block, t: np.ndarray, cmd: np.ndarray, seg_local: np.ndarray, since: np.ndarray,
              recorder, monitor, note, tell: Listeners, every: int) -> None:
     """Record a block, then run the interlocks on each of its samples (the file holds the one that stopped it)."""
-    from .interlocks import MONITOR_LAG
-    from .rig import Reading
-
     block = dict(time=t, time_planned=t, voltage_command=cmd, voltage_monitor=b.voltage, current_monitor=b.current,
                  displacement=b.displacement, laser_distance=st.dist[seg_local], laser_state=b.state,
                  segment=np.asarray(st.ids, dtype=np.int32)[seg_local])
@@ -137,8 +136,6 @@ def run_clocked(plan: list[Segment], rig, recorder, monitor, note: Callable[[str
     change is then looked for on the voltage monitor; both are events in the file, so how the two
     clocks relate is measured, not assumed. Levels then last to the command latency (a few ms),
     not to the sample."""
-    from .rig import READ_GRACE
-
     acq: ClockedAcquisition = rig.acquisition
     clock, rate = rig.clock, acq.rate
     every = max(1, int(rate // MAX_LIVE_RATE))

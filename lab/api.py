@@ -74,18 +74,6 @@ def check_space(out: Path, plan, n_samples: int) -> None:
                       "free some space or choose another --out")
 
 
-class _NoOperator:
-    """A prompt on hardware with no one to answer it: the run stops safely at 0 V."""
-
-    def ask(self, distance: float) -> None:
-        pass
-
-    def answered(self) -> bool:
-        from .operator import OperatorRefused
-
-        raise OperatorRefused("no operator: this run was started from Python without an operator callback")
-
-
 def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path = "runs", meta: dict | None = None,
         arm: bool = False, operator: Callable[[float], None] | Any | None = None,
         subscribers: Sequence | Callable[[Any, list], Sequence] = (), confirm: Callable[[Any], bool] | None = None,
@@ -113,7 +101,7 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     from .commission import laser_rate as commissioned_laser_rate
     from .config import load_bench
     from .engine import run as run_engine
-    from .operator import CallbackOperator
+    from .operator import CallbackOperator, NoOperator
     from .recorder import Recorder, new_run_path
     from .report import run_summary_lines
     from .rig import Rig
@@ -148,7 +136,7 @@ def run(protocol: str | Path, bench: str | Path | None = None, out: str | Path =
     if isinstance(operator, type):  # a class (the command line's ConsoleOperator): made for hardware only
         operator = operator() if cfg.kind == "hardware" else None
     if cfg.kind == "hardware":
-        op = operator if hasattr(operator, "answered") else (CallbackOperator(operator) if operator else _NoOperator())
+        op = operator if hasattr(operator, "answered") else (CallbackOperator(operator) if operator else NoOperator())
         rig = Rig(cfg, operator=op)
     else:
         rig = Rig(cfg)  # the simulator's hand moves the simulated spot; a given callback is told first

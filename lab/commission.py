@@ -174,11 +174,11 @@ def run_checks(rig, burst_seconds: float) -> list[Check]:
 
 def commission(cfg, burst_seconds: float = 3.0) -> dict:
     """Open and arm the rig (its watchdog too), run the checks, make it safe; the record, written."""
-    from .api import _NoOperator
+    from .operator import NoOperator
     from .rig import Rig
 
     path = record_path(cfg.path)
-    rig = Rig(cfg, operator=_NoOperator())  # nothing here asks for the laser to move
+    rig = Rig(cfg, operator=NoOperator())  # nothing here asks for the laser to move
     try:
         rig.arm(confirmed=True, log_path=path.with_name(path.name + ".watchdog.log"))
         checks = run_checks(rig, burst_seconds)

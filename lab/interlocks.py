@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from protocols.model import StopCriteria
 from protocols.plan import Segment
 
-from .rig import Reading
+from .reading import Reading
 
 ENERGISED = 200.0  # V: below this command a collapse of the monitor means nothing
 # s the output and its monitor may trail a waveform's command: the amplifier slews into the film's

@@ -26,6 +26,16 @@ class Operator(Protocol):
         """Whether the operator has confirmed; raises OperatorRefused if they declined."""
 
 
+class NoOperator:
+    """A prompt on hardware with no one to answer it: the run stops safely at 0 V."""
+
+    def ask(self, distance: float) -> None:
+        pass
+
+    def answered(self) -> bool:
+        raise OperatorRefused("no operator: this run was started from Python without an operator callback")
+
+
 class CallbackOperator:
     """A function that does the move and returns when it is done."""
 

@@ -14,7 +14,6 @@ instrument it opens (one run per rig, :mod:`lab.locks`) and, once armed, the wat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +27,7 @@ from drivers.keyence_lkg import KeyenceLKG, LaserReading, ReadingState
 from drivers.scpi_meter import ScpiMonitors
 from drivers.serial_ports import open_port
 from drivers.trek import TrekAmplifier
-from drivers.visa import VISA_TIMEOUT, open_resource
+from drivers.visa import open_resource
 from protocols.plan import Segment
 
 from .acquisition import ClockedAcquisition
@@ -36,23 +35,12 @@ from .config import BenchConfig
 from .guard import Guard
 from .locks import RigLock, identity_key
 from .operator import CallbackOperator, Operator
+from .reading import READ_GRACE, Reading
 from .sources import Source, open_source
 
-GRACE_MARGIN = 1.0  # s beyond the longest timeout of a blocking call before the heartbeat stops
 COMMAND_GRACE = 5.0  # s a source command may take (a VISA timeout is 2 s) before the heartbeat stops
-# s a reading may take: the slowest reply an instrument may give within its timeout (the meter's VISA
-# timeout), plus the margin, so that a slow but healthy reply never gets the run killed
-READ_GRACE = VISA_TIMEOUT + GRACE_MARGIN
 WAIT_GRACE = 0.3  # s between the engine's own ticks while it waits
 SAFE_STATE_GRACE = 15.0  # s the run's own safe state may take (commands, and a reconnect at 2 s timeouts)
-
-
-@dataclass
-class Reading:
-    laser: LaserReading
-    voltage_monitor: float  # V at the output (from the monitor), NaN if not measured
-    current_monitor: float  # A, NaN if not measured
-    laser_link_error: bool = False  # the reading was lost on the link (timeout, garbled or dropped reply)
 
 
 def sim_settings(cfg: BenchConfig, paced: bool):

@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
     free = [x.strip() for x in args.free.split(",") if x.strip()]
     visco = None
     if args.dynamics == "viscoelastic":
-        from .model_cmd import viscoelastic_from
+        from .model_inputs import viscoelastic_from
 
         visco = viscoelastic_from(args, inertia=0.0)
         if args.compare:

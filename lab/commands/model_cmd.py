@@ -10,9 +10,11 @@ import math
 
 import numpy as np
 
-from analysis.actuator import EPSILON_0, TABLE1, load_actuator
+from analysis.actuator import EPSILON_0, TABLE1
 from analysis.curve import MATERIALS, Analysis, analyse, gent_limit, rupture
 from lab.units import deg, kv, mm, parse_voltage, parse_voltage_list
+
+from .model_inputs import _floats, actuator_and_bench, viscoelastic_from
 
 
 def add_parser(sub) -> None:
@@ -49,28 +51,6 @@ def add_parser(sub) -> None:
     p.add_argument("--fit-feet", action="store_true", help="crawl: fit the two coefficients to the paper's "
                                                            "15, 22.5, 26.3 mm/s at 10, 15, 20 Hz first")
     p.set_defaults(func=run)
-
-
-def _floats(text: str, what: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise InputError(f"{what}: comma-separated numbers, got {text!r}") from None
-
-
-def viscoelastic_from(args, inertia: float = 1.0):
-    """The Maxwell branches (and end cap) of --modulus-ratios, --relaxation-times, --end-cap-mass,
-    checked here so that a bad list is exit 2 before anything runs."""
-    from analysis.dynamics import Viscoelastic
-
-    betas = _floats(args.modulus_ratios, "--modulus-ratios")
-    taus = _floats(args.relaxation_times, "--relaxation-times")
-    cap = getattr(args, "end_cap_mass", 2e-3)
-    if len(betas) != len(taus) or any(not (t > 0 and math.isfinite(t)) for t in taus) \
-            or any(not (b >= 0 and math.isfinite(b)) for b in betas) or not (cap >= 0 and math.isfinite(cap)):
-        raise InputError("--relaxation-times and --modulus-ratios: one τ > 0 per ratio >= 0; --end-cap-mass >= 0, "
-                         f"got {args.relaxation_times!r}, {args.modulus_ratios!r}, {cap!r}")
-    return Viscoelastic(betas, taus, end_cap_mass=cap, inertia=inertia)
 
 
 def run_dynamics(args, a) -> int:
@@ -247,24 +227,6 @@ def run(args: argparse.Namespace) -> int:
               f"differs by up to {deg(err['angle_max_abs'])} and the failure voltage by "
               f"{err['failure_voltage_rel']:.2%}")
     return 0
-
-
-def actuator_and_bench(path: str):
-    """(the actuator, the bench config or None): a bench file's (one with a [bench] table), else an
-    actuator file's [actuator]."""
-    import tomllib
-    from pathlib import Path
-
-    try:
-        is_bench = "bench" in tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        is_bench = False  # load_actuator says what is wrong with it
-    if is_bench:
-        from lab.config import load_bench
-
-        cfg = load_bench(path)
-        return cfg.actuator, cfg
-    return load_actuator(path), None
 
 
 def format_table(r: Analysis, label: str) -> str:

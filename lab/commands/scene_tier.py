@@ -19,7 +19,7 @@ def run_scene(args) -> int:
 
     from ..api import resolve_protocol
     from ..scenes import scene_of_plan
-    from .model_cmd import actuator_and_bench, viscoelastic_from
+    from .model_inputs import actuator_and_bench, viscoelastic_from
 
     if args.actuator is None:
         raise InputError("--protocol needs a bench or actuator file (its laser and actuator)")
