@@ -403,20 +403,9 @@ def test_a_generator_error_while_it_plays_ends_the_run(tmp_path):
 
 def test_a_display_that_fails_on_the_daq_clock_is_dropped_not_the_run(tmp_path):
     """26.6: on the clocked path a subscriber's error ended the run `failed`; it is dropped, as polled."""
-    class Gone:
-        def __init__(self):
-            self.samples = 0
-
-        def on_sample(self, s):
-            self.samples += 1
-            if self.samples == 10:
-                raise BrokenPipeError(32, "Broken pipe")
-
-        def on_event(self, t, m):
-            pass
-    gone = Gone()
+    gone = runs.GoneDisplay()
     res, path = execute(tmp_path, subscribers=(gone,))
     assert res.status == "completed", res.reason
     assert gone.samples == 10  # dropped at its failure, never called again
     with h5py.File(path, "r") as f:
-        assert any(b"Gone dropped: BrokenPipeError" in m for m in f["events/message"][:])
+        assert any(b"GoneDisplay dropped: BrokenPipeError" in m for m in f["events/message"][:])

@@ -21,7 +21,7 @@ from lab.recorder import Recorder
 from lab.runfile import read_samples, summarise
 from protocols.load import ProtocolError, protocol_from_toml
 from lab.preflight import validate
-from tests.support.runs import HOLD, RAMP, At, bench, execute, fail_on_call
+from tests.support.runs import HOLD, RAMP, At, GoneDisplay, bench, execute, fail_on_call
 
 def test_normal_end(tmp_path):
     res, path = execute(tmp_path)
@@ -259,19 +259,7 @@ laser_invalid_streak = 100000
 
 def test_a_display_that_fails_loses_neither_the_run_nor_its_ending(tmp_path):
     """26.6: a closed terminal made the finally's first note raise (EIO) before the file was stamped."""
-    class Gone:
-        def __init__(self):
-            self.samples = 0
-
-        def on_sample(self, s):
-            self.samples += 1
-            if self.samples == 10:
-                raise BrokenPipeError(32, "Broken pipe")
-
-        def on_event(self, t, m):
-            if m.startswith("safe state"):
-                raise OSError(5, "Input/output error")
-    res, path = execute(tmp_path, subscribers=(Gone(), At(25, lambda: os.kill(os.getpid(), signal.SIGTERM))))
+    res, path = execute(tmp_path, subscribers=(GoneDisplay(fail_safe_note=True), At(25, lambda: os.kill(os.getpid(), signal.SIGTERM))))
     s = summarise(path)
     assert res.status == s.status == "aborted" and "SIGTERM" in s.reason  # not `interrupted`: stamped
     assert any("dropped" in str(m) for m in h5py.File(path, "r")["events/message"][:])

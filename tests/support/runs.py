@@ -144,3 +144,22 @@ def lab_run_in_process(path: Path, bench_text: str, protocol: str = "bending_ram
         return run(proto, plan, rig, rec, armed=True)
     finally:
         rig.close()
+
+
+class GoneDisplay:
+    """A subscriber whose pipe breaks at its 10th sample (and, with ``fail_safe_note``, whose terminal
+    is gone when the safe state is announced): a display that fails must lose neither run nor ending."""
+
+    def __init__(self, fail_safe_note: bool = False):
+        self.samples = 0
+        self.fail_safe_note = fail_safe_note
+
+    def on_sample(self, s):
+        self.samples += 1
+        if self.samples == 10:
+            raise BrokenPipeError(32, "Broken pipe")
+
+    def on_event(self, t, m):
+        if self.fail_safe_note and m.startswith("safe state"):
+            raise OSError(5, "Input/output error")
+
