@@ -1,5 +1,14 @@
-"""Which model tier a scene needs: each tier's angle error against the richest on the scene's own
-readings, its measured cost, and the cheapest whose error the measurement cannot resolve.
+"""Which model tier a scene needs: each tier's predicted readings against the richest's on the scene's
+own readings, and the cheapest whose difference the fit cannot see.
+
+Each tier's reading comes from its own angle through the geometry with its own rest length (a Gent
+film's La differs from the neo-Hookean one). The difference, in units of each reading's σ, is a vector
+e over the scene; a least-squares fit that uses the cheaper tier in place of the richest is biased,
+in any fitted quantity, by at most ‖e‖₂ of that quantity's own σ (Cauchy-Schwarz on the linearised
+estimator), so a tier is good enough when ‖e‖₂ ≤ 1; one reading at a time would not bound it (17
+readings each 0.9 σ off in one direction move a parameter by several σ). "Cheapest" is the order of
+TIERS, each of which adds physics and cost; the measured time is reported, not used (timer noise on
+a loaded machine reversed it).
 
 A scene is what a run reads: the voltage, time and spot distance of each reading, the laser's 1σ
 for it, and the voltage history (tier 4 has memory). The richest model is Gent, per layer,
@@ -49,6 +58,19 @@ def tier_angles(a, scene: Scene, tier: tuple[str, str, str], v: Viscoelastic) ->
     return np.where(np.isfinite(res.angle), th, np.nan)
 
 
+def tier_length(a, tier: tuple[str, str, str]) -> float:
+    """The tier's own rest length La (m): its material's and layers' analysis at 0 V."""
+    return float(analyse(a, (), tier[0], tier[1]).length)
+
+
+def tier_readings(a, scene: Scene, tier: tuple[str, str, str], theta: np.ndarray) -> np.ndarray:
+    """The reading (m, deflection at each spot) the tier predicts for its angles, with its own La."""
+    th = np.where(np.isfinite(theta), theta, np.nan)
+    d, _ = deflection(np.where(np.isfinite(th), th, 0.0), scene.distance, tier_length(a, tier),
+                      a.spring_outer_radius, scene.surface)
+    return np.where(np.isfinite(th), d, np.nan)
+
+
 def resolution(a, scene: Scene, theta: np.ndarray) -> np.ndarray:
     """The smallest angle change (rad) each reading resolves: laser σ / |d reading/dθ| there."""
     La = analyse(a).length
@@ -72,32 +94,35 @@ def _timed(fn, repeats: int = 3) -> tuple[np.ndarray, float]:
 
 
 def choose(a, scene: Scene, v: Viscoelastic | None = None) -> dict:
-    """Every tier's error against the richest and cost on this scene, and the cheapest whose error is
-    within the resolution at every reading (a reading where one has failed and the other not is an
-    error no resolution covers)."""
+    """Every tier's predicted readings against the richest's on this scene, in the readings' σ: the
+    largest (``error_over_resolution``) and the bound on a fit's bias (``bias_bound_sigma``, ‖e‖₂);
+    the chosen tier is the first of TIERS with the bound ≤ 1 and no reading where one has failed and
+    the other not (an error no σ covers)."""
     v = v or Viscoelastic()
     rows = {}
     for tier in TIERS:
         th, cost = _timed(lambda t=tier: tier_angles(a, scene, t, v))
-        rows[tier] = (th, cost)
-    rich = rows[RICHEST][0]
+        rows[tier] = (th, cost, tier_readings(a, scene, tier, th))
+    rich, _, rich_read = rows[RICHEST]
     res_angle = resolution(a, scene, rich)
     out = []
-    for tier, (th, cost) in rows.items():
+    for tier, (th, cost, read) in rows.items():
         both = np.isfinite(th) & np.isfinite(rich)
         one = np.isfinite(th) != np.isfinite(rich)
-        d = np.abs(th - rich)
-        err = float(np.max(d[both])) if np.any(both) else 0.0
-        ratio = float(np.max(d[both] / res_angle[both])) if np.any(both) else 0.0
+        e = (read - rich_read)[both] / scene.sigma[both]
         out.append({"material": tier[0], "layers": tier[1], "dynamics": tier[2], "seconds": cost,
-                    "angle_error_max": err, "error_over_resolution": None if np.any(one) else ratio,
+                    "rest_length": tier_length(a, tier),
+                    "angle_error_max": float(np.max(np.abs(th - rich)[both])) if np.any(both) else 0.0,
+                    "error_over_resolution": None if np.any(one) else float(np.max(np.abs(e), initial=0.0)),
+                    "bias_bound_sigma": None if np.any(one) else float(np.sqrt(np.sum(e * e))),
                     "readings_failed_in_one_only": int(np.count_nonzero(one))})  # None: they fail apart
-    ok = [r for r in out if r["error_over_resolution"] is not None and r["error_over_resolution"] <= 1.0]
-    chosen = min(ok, key=lambda r: r["seconds"]) if ok else None
+    ok = [r for r in out if r["bias_bound_sigma"] is not None and r["bias_bound_sigma"] <= 1.0]
+    chosen = ok[0] if ok else None  # TIERS is in order of cost
     finite = res_angle[np.isfinite(res_angle)]
     return {"tiers": out, "chosen": chosen,
             "resolution_angle": {"min": float(finite.min()) if finite.size else None,
                                  "median": float(np.median(finite)) if finite.size else None},
             "richest": "Gent per layer, viscoelastic (each layer and half its own stretch and branch states)",
             "branches": {"modulus_ratio": list(v.modulus_ratio), "relaxation_time": list(v.relaxation_time)},
-            "units": {"seconds": "s", "angle_error_max": "rad", "resolution_angle": "rad"}}
+            "units": {"seconds": "s", "angle_error_max": "rad", "resolution_angle": "rad", "rest_length": "m",
+                      "error_over_resolution": "reading σ", "bias_bound_sigma": "σ of any fitted quantity"}}

@@ -47,14 +47,17 @@ def run_scene(args) -> int:
     r = doc["resolution_angle"]
     print(f"scene: {protocol.name}, {scene.volts.size} readings, laser {noise * 1e6:g} µm rms a sample; the "
           f"smallest angle a reading resolves: {deg(r['min'])} (median {deg(r['median'])})")
-    print(f"  {'tier':42s} {'time':>10s} {'largest angle error':>20s} {'/ resolution':>13s}")
+    print(f"  {'tier':42s} {'time':>10s} {'largest angle error':>20s} {'reading / σ':>12s} {'bias bound':>11s}")
     for t in doc["tiers"]:
         name = f"{t['material']}, {t['layers']}, {t['dynamics']}"
-        ratio = t["error_over_resolution"]
-        rs = "fails apart" if ratio is None else f"{ratio:.3g}"
-        print(f"  {name:42s} {t['seconds'] * 1e3:8.3g} ms {deg(t['angle_error_max']):>20s} {rs:>13s}")
+        ratio, bound = t["error_over_resolution"], t["bias_bound_sigma"]
+        rs, bs = ("fails apart", "") if ratio is None else (f"{ratio:.3g}", f"{bound:.3g} σ")
+        print(f"  {name:42s} {t['seconds'] * 1e3:8.3g} ms {deg(t['angle_error_max']):>20s} {rs:>12s} {bs:>11s}")
     c = doc["chosen"]
-    print(f"chosen: {c['material']}, {c['layers']}, {c['dynamics']} — the cheapest whose error the laser cannot "
-          f"resolve at any reading (against {doc['richest']}; Jm and the branches as given: their values decide "
-          "this)")
+    if c is None:
+        print(f"chosen: none but the richest ({doc['richest']}) describes these readings")
+        return 0
+    print(f"chosen: {c['material']}, {c['layers']}, {c['dynamics']} — the cheapest whose readings (each tier "
+          f"with its own rest length) bias a fit by at most 1 σ against {doc['richest']}; Jm and the "
+          "branches as given: their values decide this")
     return 0

@@ -55,3 +55,16 @@ def test_lab_model_with_a_protocol_says_which_tier_and_why():
     assert doc["readings"] == 18 and np.isfinite(doc["resolution_angle"]["min"])
     bad = inproc.lab("model", str(BENCHES / "simulated.toml"), "--protocol", "crawler_0_6kV")
     assert bad.returncode == 2 and "crawler" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_the_choice_is_on_the_readings_with_each_tiers_own_rest_length():
+    """28.4: each tier's angle was turned into a reading with tier 1's rest length; with Jm = 1000, one
+    layer and weak branches the angles agreed to 0.023 of the resolution and neo-Hookean uniform was
+    chosen, though its readings differ through a La 0.147 mm longer than Gent's."""
+    a = A.with_(gent_limit=1000.0, active_layers=1)
+    doc = choose(a, scene_of_plan(PLAN, 0.5e-6), Viscoelastic(modulus_ratio=(1e-4,), relaxation_time=(1.0,)))
+    by = {(t["material"], t["layers"], t["dynamics"]): t for t in doc["tiers"]}
+    neo = by[("neo-hookean", "uniform", "equilibrium")]
+    assert neo["rest_length"] - by[("gent", "uniform", "equilibrium")]["rest_length"] > 1e-4
+    assert neo["bias_bound_sigma"] > 1.0 and _chosen(doc)[0] == "gent"
+    assert doc["chosen"]["bias_bound_sigma"] <= 1.0
