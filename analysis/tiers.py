@@ -98,31 +98,42 @@ def choose(a, scene: Scene, v: Viscoelastic | None = None) -> dict:
     largest (``error_over_resolution``) and the bound on a fit's bias (``bias_bound_sigma``, ‖e‖₂);
     the chosen tier is the first of TIERS with the bound ≤ 1 and no reading where one has failed and
     the other not (an error no σ covers)."""
+    from .errors import InputError
+
     v = v or Viscoelastic()
-    rows = {}
+    rows, refused = {}, {}
     for tier in TIERS:
-        th, cost = _timed(lambda t=tier: tier_angles(a, scene, t, v))
-        rows[tier] = (th, cost, tier_readings(a, scene, tier, th))
-    rich, _, rich_read = rows[RICHEST]
+        try:
+            th, cost = _timed(lambda t=tier: tier_angles(a, scene, t, v))
+            rows[tier] = (th, cost, tier_readings(a, scene, tier, th))
+        except InputError as exc:  # e.g. a Gent film whose default Jm the prestretch alone exceeds
+            refused[tier] = str(exc)
+    if not rows:
+        raise InputError("no model tier can describe this actuator: " + "; ".join(sorted(set(refused.values()))))
+    reference = [t for t in TIERS if t in rows][-1]  # the richest that applies
+    rich, _, rich_read = rows[reference]
     res_angle = resolution(a, scene, rich)
-    out = []
+    out = [{"material": t[0], "layers": t[1], "dynamics": t[2], "applicable": False, "why": why}
+           for t, why in refused.items()]
     for tier, (th, cost, read) in rows.items():
         both = np.isfinite(th) & np.isfinite(rich)
         one = np.isfinite(th) != np.isfinite(rich)
         e = (read - rich_read)[both] / scene.sigma[both]
-        out.append({"material": tier[0], "layers": tier[1], "dynamics": tier[2], "seconds": cost,
-                    "rest_length": tier_length(a, tier),
+        out.append({"material": tier[0], "layers": tier[1], "dynamics": tier[2], "applicable": True,
+                    "seconds": cost, "rest_length": tier_length(a, tier),
                     "angle_error_max": float(np.max(np.abs(th - rich)[both])) if np.any(both) else 0.0,
                     "error_over_resolution": None if np.any(one) else float(np.max(np.abs(e), initial=0.0)),
                     "bias_bound_sigma": None if np.any(one) else float(np.sqrt(np.sum(e * e))),
                     "readings_failed_in_one_only": int(np.count_nonzero(one))})  # None: they fail apart
-    ok = [r for r in out if r["bias_bound_sigma"] is not None and r["bias_bound_sigma"] <= 1.0]
+    out.sort(key=lambda r: TIERS.index((r["material"], r["layers"], r["dynamics"])))
+    ok = [r for r in out if r["applicable"] and r["bias_bound_sigma"] is not None and r["bias_bound_sigma"] <= 1.0]
     chosen = ok[0] if ok else None  # TIERS is in order of cost
     finite = res_angle[np.isfinite(res_angle)]
     return {"tiers": out, "chosen": chosen,
             "resolution_angle": {"min": float(finite.min()) if finite.size else None,
                                  "median": float(np.median(finite)) if finite.size else None},
-            "richest": "Gent per layer, viscoelastic (each layer and half its own stretch and branch states)",
+            "richest": ("Gent per layer, viscoelastic (each layer and half its own stretch and branch states)"
+                        if reference == RICHEST else f"{', '.join(reference)} (the richest tier that applies)"),
             "branches": {"modulus_ratio": list(v.modulus_ratio), "relaxation_time": list(v.relaxation_time)},
             "units": {"seconds": "s", "angle_error_max": "rad", "resolution_angle": "rad", "rest_length": "m",
                       "error_over_resolution": "reading σ", "bias_bound_sigma": "σ of any fitted quantity"}}

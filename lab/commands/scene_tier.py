@@ -50,6 +50,9 @@ def run_scene(args) -> int:
     print(f"  {'tier':42s} {'time':>10s} {'largest angle error':>20s} {'reading / σ':>12s} {'bias bound':>11s}")
     for t in doc["tiers"]:
         name = f"{t['material']}, {t['layers']}, {t['dynamics']}"
+        if not t["applicable"]:
+            print(f"  {name:42s} does not apply: {t['why']}")
+            continue
         ratio, bound = t["error_over_resolution"], t["bias_bound_sigma"]
         rs, bs = ("fails apart", "") if ratio is None else (f"{ratio:.3g}", f"{bound:.3g} σ")
         print(f"  {name:42s} {t['seconds'] * 1e3:8.3g} ms {deg(t['angle_error_max']):>20s} {rs:>12s} {bs:>11s}")

@@ -68,3 +68,13 @@ def test_the_choice_is_on_the_readings_with_each_tiers_own_rest_length():
     assert neo["rest_length"] - by[("gent", "uniform", "equilibrium")]["rest_length"] > 1e-4
     assert neo["bias_bound_sigma"] > 1.0 and _chosen(doc)[0] == "gent"
     assert doc["chosen"]["bias_bound_sigma"] <= 1.0
+
+
+def test_a_tier_that_cannot_describe_the_actuator_is_left_out_not_the_choice():
+    """28.7: a neo-Hookean actuator with λ2p = 12 was refused with a Gent message: Gent's default Jm
+    cannot hold that prestretch, and the tier choice ran every tier."""
+    doc = choose(A.with_(prestretch_circ=12.0), scene_of_plan(PLAN, 0.5e-6))
+    out = [t for t in doc["tiers"] if not t["applicable"]]
+    assert out and all(t["material"] == "gent" and "gent_limit" in t["why"] for t in out)
+    assert doc["chosen"] is not None and doc["chosen"]["material"] == "neo-hookean"
+    assert "richest tier that applies" in doc["richest"]
