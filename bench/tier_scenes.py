@@ -35,17 +35,21 @@ from protocols.plan import compile_plan  # noqa: E402
 def scenes() -> None:
     cfg = load_bench(BENCHES / "simulated.toml")
     a = cfg.actuator
-    print("| scene | tier | time | largest angle error vs richest | / resolution |")
-    print("|---|---|---|---|---|")
+    print("| scene | tier | time | largest angle error vs richest | largest reading error / σ | bias bound |")
+    print("|---|---|---|---|---|---|")
     for name in ("bending_ramp_2_6kV", "bending_ramp_continuous", "gripper_holds"):
         plan = compile_plan(protocol_from_toml(library_protocol(name).read_text()))
         doc = choose(a, scene_of_plan(plan, 0.5e-6, cfg.laser["surface"], spot=0.035))
         for t in doc["tiers"]:
-            r = t["error_over_resolution"]
-            print(f"| {name} | {t['material']}, {t['layers']}, {t['dynamics']} | {t['seconds'] * 1e3:.3g} ms | "
-                  f"{math.degrees(t['angle_error_max']):.3g}° | {'fails apart' if r is None else f'{r:.3g}'} |")
+            tier = f"{t['material']}, {t['layers']}, {t['dynamics']}"
+            if not t["applicable"]:
+                print(f"| {name} | {tier} | does not apply | | | |")
+                continue
+            r, b = t["error_over_resolution"], t["bias_bound_sigma"]
+            print(f"| {name} | {tier} | {t['seconds'] * 1e3:.3g} ms | {math.degrees(t['angle_error_max']):.3g}° | "
+                  f"{'fails apart' if r is None else f'{r:.3g}'} | {'' if b is None else f'{b:.3g} σ'} |")
         c = doc["chosen"]
-        print(f"| {name} | chosen: {c['material']}, {c['layers']}, {c['dynamics']} | | | |")
+        print(f"| {name} | chosen: {c['material']}, {c['layers']}, {c['dynamics']} | | | | |")
     additive(cfg)
 
 
