@@ -60,8 +60,8 @@ class GeneratorSource(Table):
     visa_library: Name = "@py"  # pyvisa backend: "@py" (pyvisa-py), "@ivi" (NI-VISA, Keysight IO), or a path
     # s: the longest the output may stay energised if the host dies. Every level is played as finite
     # pieces of this length that end at 0 V (re-armed by the run), and on a hardware bench no waveform
-    # may last longer. A hardware bench that does not set it, and has no [enable] line, gets
-    # DEFAULT_MAX_UNATTENDED; a simulated one plays pieces only if it sets it
+    # may last longer. A hardware bench that does not set it gets DEFAULT_MAX_UNATTENDED (an [enable]
+    # line too, until a commissioning check confirms its wiring); a simulated one only if it sets it
     max_unattended: Annotated[float, Field(ge=0.5, le=600.0, allow_inf_nan=False)] | None = None
     arb_max_points: ClassVar[int | None] = ARB_MAX_POINTS  # one arbitrary waveform's memory
 

@@ -109,8 +109,10 @@ def bench_from_toml(text: str, source: str = "<bench>", base_dir: Path | None = 
     spec = TrekSpec(gain=a.gain, polarity=a.polarity, max_output=a.max_output, voltage_monitor=a.voltage_monitor,
                     current_monitor=a.current_monitor)
     src = m.source.model_dump()
-    if hw and src["kind"] == "generator" and src.get("max_unattended") is None and m.enable is None:
-        src["max_unattended"] = DEFAULT_MAX_UNATTENDED  # without an enable line, a dead host costs one piece
+    if hw and src["kind"] == "generator" and src.get("max_unattended") is None:
+        # a dead host costs at most one piece; an enable line, whose wiring no commissioning check
+        # confirms yet, does not lift that
+        src["max_unattended"] = DEFAULT_MAX_UNATTENDED
     enable = m.enable.model_dump() if m.enable is not None else None
     if m.enable is not None:
         found += m.enable.problems(hw)

@@ -126,10 +126,14 @@ def test_without_an_enable_line_the_same_death_leaves_the_hold_on(tmp_path):
     assert abs(after[-1]) > 100.0  # what the enable line prevents (and why hardware benches get pieces)
 
 
-def test_a_hardware_bench_with_an_enable_line_plays_levels_whole_and_locks_the_line():
+def test_a_hardware_bench_with_an_enable_line_keeps_its_pieces_and_locks_the_line():
+    """Its wiring to the Trek is confirmed by no document and no commissioning check yet: the line is a
+    second protection, not a reason to drop the first."""
+    from lab.bench_model import DEFAULT_MAX_UNATTENDED
+
     text = (BENCHES / "example_hardware.toml").read_text().replace("max_unattended = 5.0", "# unset")
     hw = bench_from_toml(text + '\n[enable]\ndevice = "Dev2"\nline = "port0/line3"\n', "hw.toml")
-    assert hw.source.get("max_unattended") is None and hw.limits.max_unattended is None
+    assert hw.source["max_unattended"] == hw.limits.max_unattended == DEFAULT_MAX_UNATTENDED
     assert "daq:Dev2/port0/line3" in hw.instruments
     with pytest.raises(Exception, match=r"hw.toml: .*enable.device"):
         bench_from_toml(text + "\n[enable]\nhardware_watchdog = 1.0\n", "hw.toml")
