@@ -118,8 +118,13 @@ def _reap_run(run_pid: int, log: Log) -> None:
 
 
 def _with_enable(safe: Callable[[], list[str]], enable: dict) -> Callable[[], list[str]]:
-    """The safe state with the HV enable line driven low on a fresh task before the source's."""
-    from drivers.enable_line import NidaqmxEnable  # inside the isolated interpreter, after start-up
+    """The safe state with the HV enable line driven low on a fresh task before the source's. NI-DAQmx is
+    checked here, at start-up: a watchdog that could not lower the line refuses to start, and so the run
+    refuses to arm."""
+    from drivers.daq import import_nidaqmx  # inside the isolated interpreter, after start-up
+    from drivers.enable_line import NidaqmxEnable
+
+    import_nidaqmx(enable["device"])
 
     def both() -> list[str]:
         return NidaqmxEnable.fresh_disable(enable["device"], enable["line"]) + safe()

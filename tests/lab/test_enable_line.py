@@ -188,3 +188,14 @@ def test_the_watchdog_process_disables_hv_before_the_source(nidaqmx_watchdog):
     safe = _with_enable(lambda: order.append(dict(dev.do)) or [], {"device": "Dev1", "line": "port0/line0"})
     assert safe() == []
     assert order == [{"Dev1/port0/line0": False}]  # low before the source's safe state ran
+
+
+def test_a_watchdog_that_could_not_lower_the_line_refuses_to_start(monkeypatch):
+    """Where NI-DAQmx is missing, the watchdog process fails at start-up (the run then refuses to arm),
+    not at the trip, when nothing could be done about it."""
+    import drivers.daq
+    from lab.watchdog import _with_enable
+
+    monkeypatch.setattr(drivers.daq, "nidaqmx_available", lambda: (False, "no NI-DAQmx here (test)"))
+    with pytest.raises(InstrumentLost, match="no NI-DAQmx here"):
+        _with_enable(lambda: [], {"device": "Dev1", "line": "port0/line0"})
